@@ -1,0 +1,90 @@
+//! Command-line plumbing shared by the ehps-hil binaries (`plant-emulator`, `controller`,
+//! `gateway`): the arguments every binary flattens in, logging through `tracing` (filtered by
+//! `RUST_LOG`), exit codes, and progress bars that appear only on a terminal.
+//!
+//! What it does not do: parse any binary's own arguments or know about the plant, the protocol or
+//! the algorithms.
+
+use std::io::IsTerminal;
+use std::process::ExitCode;
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Arguments every binary accepts.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CommonArgs {
+    /// Log filter when RUST_LOG is not set (e.g. `info`, `debug`, `ehps_plant=trace`).
+    #[arg(long, global = true, default_value = "info", env = "EHPS_LOG")]
+    pub log: String,
+    /// No progress bar even on a terminal.
+    #[arg(long, global = true)]
+    pub no_progress: bool,
+}
+
+impl CommonArgs {
+    /// Starts logging to stderr; `RUST_LOG` wins over `--log`.
+    pub fn init_logging(&self) {
+        let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+            .or_else(|_| tracing_subscriber::EnvFilter::try_new(&self.log))
+            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+        // A second initialisation (in tests) is harmless: keep the first subscriber.
+        let _ = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_writer(std::io::stderr)
+            .with_ansi(std::io::stderr().is_terminal())
+            .try_init();
+    }
+
+    /// A progress bar over `len` units on stderr, hidden when stderr is not a terminal or
+    /// `--no-progress` was given.
+    pub fn progress(&self, len: u64, what: &str) -> ProgressBar {
+        if self.no_progress || !std::io::stderr().is_terminal() {
+            return ProgressBar::hidden();
+        }
+        let bar = ProgressBar::new(len);
+        let style = ProgressStyle::with_template("{msg} [{bar:40}] {percent:>3}% {elapsed_precise} (eta {eta})")
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
+        bar.set_style(style);
+        bar.set_message(what.to_string());
+        bar
+    }
+}
+
+/// Marks an error as the user's to fix (bad usage, bad configuration, bad input file): exit code 2.
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// Wraps a message as a [`UsageError`].
+pub fn usage(message: impl std::fmt::Display) -> anyhow::Error {
+    anyhow::Error::new(UsageError(message.to_string()))
+}
+
+/// Runs a binary's main body: prints the error chain once and maps it to the exit code (2 for a
+/// [`UsageError`] anywhere in the chain, 1 otherwise).
+pub fn exit_with(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            if e.chain().any(|c| c.downcast_ref::<UsageError>().is_some()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
+
+/// Reads a file for configuration or input; a missing or unreadable file is a usage error.
+pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).map_err(|e| usage(format!("cannot read {what} {}: {e}", path.display())))
+}

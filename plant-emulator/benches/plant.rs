@@ -1,0 +1,46 @@
+//! Plant benchmarks: one RK4 step (target ≤ 150 ns) and 20 s of simulated time open loop.
+//! `cargo bench -p ehps-plant --bench plant`
+#![allow(missing_docs)] // criterion_group! generates undocumented items
+
+use std::hint::black_box;
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use ehps_plant::{Model, Plant, PlantParams, DEFAULT_STEP_S};
+
+fn model() -> Model {
+    Model::new(PlantParams::default()).unwrap_or_else(|e| panic!("default parameters are valid: {e}"))
+}
+
+fn bench_step(c: &mut Criterion) {
+    let mut plant = Plant::new(model());
+    let mut k = 0u64;
+    c.bench_function("plant/rk4_step", |b| {
+        b.iter(|| {
+            // A command that changes sign keeps the piston inside the stroke and the valves busy.
+            k += 1;
+            let u = if (k / 20_000) % 2 == 0 { 3.0 } else { -3.0 };
+            black_box(plant.step(black_box(u), 0.0, DEFAULT_STEP_S))
+        })
+    });
+}
+
+fn bench_open_loop_20s(c: &mut Criterion) {
+    let steps = (20.0 / DEFAULT_STEP_S) as usize;
+    let commands: Vec<f64> =
+        (0..steps).map(|i| 5.0 * (std::f64::consts::PI * i as f64 * DEFAULT_STEP_S / 5.0).cos()).collect();
+    let mut group = c.benchmark_group("plant");
+    group.sample_size(20);
+    group.bench_function("open_loop_20s", |b| {
+        b.iter(|| {
+            let mut plant = Plant::new(model());
+            for &u in &commands {
+                plant.step(u, 0.0, DEFAULT_STEP_S);
+            }
+            black_box(plant.state())
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench_step, bench_open_loop_20s);
+criterion_main!(benches);

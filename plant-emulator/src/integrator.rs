@@ -1,0 +1,90 @@
+//! Classic fourth-order Runge–Kutta with a fixed step, and the plant that integrates the model
+//! with it (input held over the step, end stops enforced after it).
+
+use nalgebra::Vector4;
+
+use crate::model::{Model, PlantState};
+
+/// The step of the specification, 0.1 ms.
+pub const DEFAULT_STEP_S: f64 = 1.0e-4;
+
+/// One classic RK4 step of dy/dt = f(y) from `y` over `h`.
+pub fn rk4_step(f: impl Fn(&Vector4<f64>) -> Vector4<f64>, y: &Vector4<f64>, h: f64) -> Vector4<f64> {
+    let k1 = f(y);
+    let k2 = f(&(y + k1 * (h / 2.0)));
+    let k3 = f(&(y + k2 * (h / 2.0)));
+    let k4 = f(&(y + k3 * h));
+    y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
+}
+
+/// The simulated plant: the model, its state and the time, advanced by fixed RK4 steps.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    model: Model,
+    state: PlantState,
+    t_s: f64,
+    steps: u64,
+}
+
+impl Plant {
+    /// A plant at the model's initial state and t = 0.
+    pub fn new(model: Model) -> Self {
+        let state = model.initial_state();
+        Self { model, state, t_s: 0.0, steps: 0 }
+    }
+
+    /// A plant starting from a given state.
+    pub fn with_state(model: Model, state: PlantState) -> Self {
+        Self { model, state, t_s: 0.0, steps: 0 }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// The current state.
+    pub fn state(&self) -> PlantState {
+        self.state
+    }
+
+    /// Simulated time in s (the sum of the steps taken).
+    pub fn time_s(&self) -> f64 {
+        self.t_s
+    }
+
+    /// Number of steps taken.
+    pub fn steps(&self) -> u64 {
+        self.steps
+    }
+
+    /// Saturates a command at ±u_max, as the pump driver does.
+    pub fn saturate(&self, u_v: f64) -> f64 {
+        let u_max = self.model.params.u_max_v;
+        if u_v.is_nan() {
+            0.0
+        } else {
+            u_v.clamp(-u_max, u_max)
+        }
+    }
+
+    /// Advances one step of `h_s` with `u_v` (saturated here) held over the step and external
+    /// load `f_ext_n`; returns the new state.
+    pub fn step(&mut self, u_v: f64, f_ext_n: f64, h_s: f64) -> PlantState {
+        let u = self.saturate(u_v);
+        let model = &self.model;
+        let mut y = rk4_step(|y| model.derivative(y, u, f_ext_n), &self.state.to_vector(), h_s);
+        let l = model.params.l_m;
+        if y[0] <= 0.0 {
+            y[0] = 0.0;
+            y[1] = y[1].max(0.0);
+        } else if y[0] >= l {
+            y[0] = l;
+            y[1] = y[1].min(0.0);
+        }
+        self.state = PlantState::from_vector(&y);
+        self.steps += 1;
+        self.t_s += h_s;
+        self.state
+    }
+}

@@ -1,0 +1,27 @@
+//! The EHPS plant of `shared/ehps-model.md`, sans IO: a pump-controlled single-rod cylinder with
+//! check and relief valves, internal leakage and smoothed Coulomb friction.
+//!
+//! What it does: holds the parameters under the model page's names ([`PlantParams`], overridable
+//! from TOML and validated), the dynamics as a derivative function ([`Model::derivative`]), a fixed
+//! step RK4 integrator with end stops ([`Plant`]), the sensor model that the emulator puts on the
+//! bus ([`SensorModel`]) and the open-loop run of `plant-emulator simulate` ([`open_loop`]).
+//!
+//! What it does not do: read clocks, files or sockets. Time is the step count times the step the
+//! caller passes in; the binary does the IO.
+//!
+//! Departures from the model page: none in the equations. `P_rv` is an absolute value whose default
+//! is P_t + 1.0e7 for the default P_t; overriding `P_t` alone does not move it.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+mod error;
+mod integrator;
+mod model;
+pub mod open_loop;
+mod params;
+mod sensor;
+
+pub use error::PlantError;
+pub use integrator::{rk4_step, Plant, DEFAULT_STEP_S};
+pub use model::{Model, PlantState};
+pub use params::PlantParams;
+pub use sensor::{SensorConfig, SensorModel};

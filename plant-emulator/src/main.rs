@@ -1,0 +1,103 @@
+//! `plant-emulator`: the EHPS plant as a program. `simulate` runs the model open loop from a
+//! command table; the bus-facing `run` comes with the transport.
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use ehps_cli::{read_input, usage, CommonArgs};
+use ehps_plant::open_loop::{parse_input_csv, run_open_loop};
+use ehps_plant::{Model, Plant, PlantParams, DEFAULT_STEP_S};
+
+#[derive(Debug, Parser)]
+#[command(name = "plant-emulator", version, about = "EHPS pump-controlled cylinder emulator")]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Open-loop simulation: commands from a `t,u` CSV (one row per 0.1 ms step) to states.
+    Simulate {
+        /// Input CSV with header `t,u` (s, V); u is held over each step and saturated at ±u_max.
+        #[arg(long)]
+        input: PathBuf,
+        /// Output CSV with header `t,x,v,p1,p2` (SI units, pressures absolute), from t = 0.
+        #[arg(long)]
+        output: PathBuf,
+        /// Plant parameter overrides (TOML, names as in shared/ehps-model.md).
+        #[arg(long)]
+        params: Option<PathBuf>,
+    },
+}
+
+/// Loads plant parameters: defaults, overridden by the TOML file when given.
+fn load_params(path: Option<&Path>) -> anyhow::Result<PlantParams> {
+    match path {
+        None => Ok(PlantParams::default()),
+        Some(p) => PlantParams::from_toml(&read_input(p, "plant parameters")?)
+            .map_err(|e| usage(format!("{}: {e}", p.display()))),
+    }
+}
+
+fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Path>) -> anyhow::Result<()> {
+    let params = load_params(params)?;
+    let f_ext_n = params.f_ext_n;
+    let model = Model::new(params).map_err(usage)?;
+    let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
+        .map_err(|e| usage(format!("{}: {e}", input.display())))?;
+    let file = std::fs::File::create(output).with_context(|| format!("cannot create {}", output.display()))?;
+    let mut out = BufWriter::new(file);
+    writeln!(out, "t,x,v,p1,p2")?;
+    let bar = common.progress(commands.len() as u64, "simulating");
+    let started = Instant::now();
+    let mut plant = Plant::new(model);
+    let mut write_result = Ok(());
+    run_open_loop(&mut plant, &commands, f_ext_n, DEFAULT_STEP_S, |i, t, s| {
+        if write_result.is_ok() {
+            write_result = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa);
+        }
+        if i % 10_000 == 0 {
+            bar.set_position(i as u64);
+        }
+    });
+    bar.finish_and_clear();
+    write_result.and_then(|()| out.flush()).with_context(|| format!("cannot write {}", output.display()))?;
+    let s = plant.state();
+    tracing::info!(
+        steps = commands.len(),
+        simulated_s = commands.len() as f64 * DEFAULT_STEP_S,
+        wall_s = started.elapsed().as_secs_f64(),
+        "wrote {}: final x = {:.6} m, v = {:.6} m/s, p1 = {:.0} Pa, p2 = {:.0} Pa",
+        output.display(),
+        s.x_m,
+        s.v_m_s,
+        s.p1_pa,
+        s.p2_pa
+    );
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    cli.common.init_logging();
+    let result = match &cli.command {
+        Command::Simulate { input, output, params } => simulate(&cli.common, input, output, params.as_deref()),
+    };
+    ehps_cli::exit_with(result)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
+}

@@ -1,0 +1,79 @@
+//! The open-loop run of `plant-emulator simulate`: the `t,u` input table parsed from text and the
+//! run over it. Reading and writing files is the binary's business.
+
+use crate::{Plant, PlantError, PlantState};
+
+/// Parses the `t,u` CSV (s, V): header `t,u`, one row per step of `h_s`, t = 0, h, 2h, …
+/// Returns the commands. Errors name the line and what is wrong with it.
+pub fn parse_input_csv(text: &str, h_s: f64) -> Result<Vec<f64>, PlantError> {
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let bad = |line: usize, reason: String| PlantError::Csv { line: line + 1, reason };
+    match lines.next() {
+        Some((_, header)) if header.trim().replace(' ', "") == "t,u" => {}
+        Some((i, header)) => return Err(bad(i, format!("header must be `t,u`, found `{}`", header.trim()))),
+        None => return Err(bad(0, "empty file: expected a `t,u` header and rows".into())),
+    }
+    let mut commands = Vec::new();
+    for (i, line) in lines {
+        let mut fields = line.split(',').map(str::trim);
+        let (t, u) = match (fields.next(), fields.next(), fields.next()) {
+            (Some(t), Some(u), None) => (t, u),
+            _ => return Err(bad(i, format!("expected two fields `t,u`, found `{line}`"))),
+        };
+        let t: f64 = t.parse().map_err(|_| bad(i, format!("t = `{t}` is not a number")))?;
+        let u: f64 = u.parse().map_err(|_| bad(i, format!("u = `{u}` is not a number")))?;
+        if !t.is_finite() || !u.is_finite() {
+            return Err(bad(i, "t and u must be finite".into()));
+        }
+        let expected = commands.len() as f64 * h_s;
+        if (t - expected).abs() > h_s * 1e-3 {
+            return Err(bad(i, format!("t = {t} s, expected {expected} s (one row per {h_s} s step)")));
+        }
+        commands.push(u);
+    }
+    if commands.is_empty() {
+        return Err(bad(0, "no data rows after the header".into()));
+    }
+    Ok(commands)
+}
+
+/// Runs the plant over `commands` (one per step, saturated by the plant) with a constant external
+/// load. Calls `on_step(i, t, state)` for the initial state (i = 0) and after every step.
+pub fn run_open_loop(
+    plant: &mut Plant,
+    commands: &[f64],
+    f_ext_n: f64,
+    h_s: f64,
+    mut on_step: impl FnMut(usize, f64, &PlantState),
+) {
+    on_step(0, 0.0, &plant.state());
+    for (i, &u) in commands.iter().enumerate() {
+        let state = plant.step(u, f_ext_n, h_s);
+        on_step(i + 1, (i + 1) as f64 * h_s, &state);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_and_rejects_with_line_numbers() {
+        let u = parse_input_csv("t,u\n0,1.5\n0.0001,-2\n", 1e-4).unwrap();
+        assert_eq!(u, vec![1.5, -2.0]);
+        for (text, line) in [
+            ("x,y\n0,1\n", 1),
+            ("t,u\n0,1\n0.0002,1\n", 3),
+            ("t,u\n0,abc\n", 2),
+            ("t,u\n0,1,2\n", 2),
+            ("t,u\n", 1),
+            ("", 1),
+            ("t,u\n0,NaN\n", 2),
+        ] {
+            match parse_input_csv(text, 1e-4) {
+                Err(PlantError::Csv { line: l, .. }) => assert_eq!(l, line, "{text:?}"),
+                other => panic!("{text:?}: {other:?}"),
+            }
+        }
+    }
+}

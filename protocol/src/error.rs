@@ -1,0 +1,88 @@
+//! The protocol crate's one error type.
+
+/// Everything that can go wrong when building, encoding, decoding or checking a frame.
+///
+/// Decoding never panics: every malformed input maps to one of these variants, so a receiver can
+/// count frames by kind of fault (see [`crate::FrameClass`]).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ProtocolError {
+    /// The identifier does not fit in 11 bits (classic CAN base frame format).
+    #[error("CAN ID 0x{id:X} does not fit in 11 bits (max 0x7FF)")]
+    InvalidId {
+        /// The identifier given.
+        id: u32,
+    },
+    /// More than 8 data bytes were given for a classic CAN frame.
+    #[error("a classic CAN frame carries at most 8 data bytes, got {len}")]
+    FrameTooLong {
+        /// The length given.
+        len: usize,
+    },
+    /// The frame's identifier is not one of the protocol's messages (under the configured IDs).
+    #[error("unknown CAN ID 0x{id:03X}")]
+    UnknownId {
+        /// The identifier received.
+        id: u16,
+    },
+    /// The data length code does not match the message's length.
+    #[error("{message}: wrong length {got} bytes, expected {expected}")]
+    WrongLength {
+        /// Message name as in the DBC.
+        message: &'static str,
+        /// The message's length.
+        expected: u8,
+        /// The frame's length.
+        got: u8,
+    },
+    /// The E2E CRC in byte 0 does not match the one computed over data ID and payload.
+    #[error("{message}: bad CRC 0x{received:02X}, computed 0x{computed:02X}")]
+    BadCrc {
+        /// Message name as in the DBC.
+        message: &'static str,
+        /// CRC carried by the frame.
+        received: u8,
+        /// CRC computed by the receiver.
+        computed: u8,
+    },
+    /// The alive counter equals the previous frame's: the sender is stuck or the frame is a replay.
+    #[error("{message}: alive counter {counter} repeated")]
+    RepeatedCounter {
+        /// Message name as in the DBC.
+        message: &'static str,
+        /// The repeated counter value.
+        counter: u8,
+    },
+    /// A signal's physical value lies outside its declared range (on decode), or cannot be
+    /// represented (on encode).
+    #[error("{message}.{signal} = {value} is outside [{min}, {max}]")]
+    OutOfRange {
+        /// Message name as in the DBC.
+        message: &'static str,
+        /// Signal name as in the DBC.
+        signal: &'static str,
+        /// The offending physical value (NaN when the input was not a finite number).
+        value: f64,
+        /// Lowest allowed physical value.
+        min: f64,
+        /// Highest allowed physical value.
+        max: f64,
+    },
+    /// A configuration of CAN IDs maps two messages onto one identifier.
+    #[error("CAN ID 0x{id:03X} is configured for both {first} and {second}")]
+    DuplicateId {
+        /// The shared identifier.
+        id: u16,
+        /// One message using it.
+        first: &'static str,
+        /// The other message using it.
+        second: &'static str,
+    },
+    /// A candump log line could not be parsed.
+    #[error("candump log line {line}: {reason}")]
+    BadLogLine {
+        /// 1-based line number (0 when parsing a single line).
+        line: usize,
+        /// What is wrong with it.
+        reason: String,
+    },
+}

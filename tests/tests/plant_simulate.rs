@@ -1,0 +1,86 @@
+//! `plant-emulator simulate` as a user runs it: the bundled example, and bad input of every kind.
+#![allow(clippy::unwrap_used)]
+
+use ehps_integration_tests::{repo_root, run};
+
+#[test]
+fn simulates_the_bundled_example() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("states.csv");
+    let input = repo_root().join("examples/open-loop-u.csv");
+    let o = run("plant-emulator", &["simulate", "--input", input.to_str().unwrap(), "--output", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some("t,x,v,p1,p2"));
+    let rows: Vec<Vec<f64>> = lines.map(|l| l.split(',').map(|f| f.parse().unwrap()).collect()).collect();
+    assert_eq!(rows.len(), 40_001, "initial state plus one row per input step");
+    assert_eq!(rows[0], vec![0.0, 0.25, 0.0, 1.0e5, 1.0e5 * 0.04f64.powi(2) / (0.04f64.powi(2) - 0.028f64.powi(2))]);
+    // +4 V for 1.5 s extends by about 1.5 s · η·D·K_dr·4/A1 = 0.083 m
+    let at_1_5 = &rows[15_000];
+    assert!((at_1_5[0] - 1.5).abs() < 1e-9);
+    assert!((at_1_5[1] - 0.25 - 0.083).abs() < 0.005, "x(1.5 s) = {}", at_1_5[1]);
+    // every value finite and the position within the stroke
+    assert!(rows.iter().all(|r| r.iter().all(|v| v.is_finite()) && (0.0..=0.5).contains(&r[1])));
+}
+
+#[test]
+fn parameter_overrides_change_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let params = dir.path().join("plant.toml");
+    std::fs::write(&params, "F_ext = 2000.0\n").unwrap();
+    let input = dir.path().join("u.csv");
+    std::fs::write(
+        &input,
+        "t,u\n".to_string() + &(0..5000).map(|i| format!("{},0\n", i as f64 * 1e-4)).collect::<String>(),
+    )
+    .unwrap();
+    let out = dir.path().join("s.csv");
+    let args = [
+        "simulate",
+        "--input",
+        input.to_str().unwrap(),
+        "--output",
+        out.to_str().unwrap(),
+        "--params",
+        params.to_str().unwrap(),
+    ];
+    let o = run("plant-emulator", &args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let last = std::fs::read_to_string(&out).unwrap().lines().last().unwrap().to_string();
+    let x: f64 = last.split(',').nth(1).unwrap().parse().unwrap();
+    // a 2 kN load pushes the idle piston back (the pump at rest holds only through compressibility)
+    assert!(x < 0.25, "x = {x}");
+}
+
+#[test]
+fn bad_input_exits_2_with_a_message_that_names_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let good_csv = write("good.csv", "t,u\n0,1\n0.0001,1\n");
+    let out = dir.path().join("out.csv").to_str().unwrap().to_string();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec![write("a.csv", "t,v\n0,1\n")], "header"),
+        (vec![write("b.csv", "t,u\n0,1\n0.0001,x\n")], "line 3"),
+        (vec![write("c.csv", "t,u\n0,1\n0.01,1\n")], "expected 0.0001"),
+        (vec!["/no/such/file.csv".into()], "cannot read"),
+        (vec![good_csv.clone(), "--params".into(), write("p1.toml", "beta = 1.0\n")], "unknown field `beta`"),
+        (vec![good_csv.clone(), "--params".into(), write("p2.toml", "m = 0.0\n")], "`m`"),
+        (vec![good_csv.clone(), "--params".into(), write("p3.toml", "L = -0.5\n")], "`L`"),
+        (vec![good_csv, "--params".into(), write("p4.toml", "beta_e = [1]\n")], "beta_e"),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec!["simulate".to_string(), "--output".into(), out.clone(), "--input".into()];
+        args.extend(extra);
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = run("plant-emulator", &refs);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        assert!(stderr.contains(needle), "{args:?}: expected `{needle}` in {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
