@@ -29,3 +29,21 @@ pub fn run(name: &str, args: &[&str]) -> Output {
         .output()
         .unwrap_or_else(|e| panic!("cannot start {name}: {e}"))
 }
+
+/// Runs a binary with arguments that must be refused as bad usage or configuration: exit code 2,
+/// a message on stderr containing `needle`, and no panic.
+pub fn assert_usage_error(name: &str, args: &[String], needle: &str) {
+    let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = run(name, &refs);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+    assert!(stderr.contains(needle), "{args:?}: expected `{needle}` in {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// Writes `text` to `dir/name` and returns the path as a string.
+pub fn write_file(dir: &std::path::Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", p.display()));
+    p.to_string_lossy().into_owned()
+}

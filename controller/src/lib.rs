@@ -1,4 +1,27 @@
-//! Control algorithms of ehps-hil (to come: PID, actor-critic PID, adaptive BSMC and the paper's
-//! model-free BSM-RBF), as plain structs with no IO.
+//! Control algorithms of ehps-hil and the offline closed-loop study, sans IO.
 //!
-//! Nothing is implemented yet; this crate exists so that the workspace has its final shape.
+//! What it does: the paper's four controllers as plain structs whose `step(input, dt)` returns the
+//! command with the algorithm's internals ([`pid`], [`acpid`], [`backstepping`] for the adaptive
+//! BSMC and the proposed BSM-RBF), their building blocks ([`acnn`] eqs. 32–36, [`levant`]
+//! eq. 16, [`rbf`] eqs. 13–15 and 26–27), one enum to run any of them ([`algorithms`]), and the
+//! closed loop against the plant model on a virtual clock ([`study`], [`scenario`]).
+//!
+//! What it does not do: read clocks, files or sockets. The sample time is passed in; the
+//! `controller` binary does the IO (CSV, plots, metrics, and later the CAN bus).
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod acnn;
+pub mod acpid;
+pub mod algorithms;
+pub mod backstepping;
+mod error;
+pub mod levant;
+pub mod pid;
+pub mod rbf;
+pub mod scenario;
+pub mod study;
+mod types;
+
+pub use algorithms::{AnyController, AnyOutput, ControllerConfig, ProposedConfig};
+pub use error::ControlError;
+pub use types::{saturate, ControlInput, Internals, Reference};

@@ -22,6 +22,6 @@ mod sensor;
 
 pub use error::PlantError;
 pub use integrator::{rk4_step, Plant, DEFAULT_STEP_S};
-pub use model::{Model, PlantState};
+pub use model::{ChamberTerms, Model, PlantState};
 pub use params::PlantParams;
 pub use sensor::{SensorConfig, SensorModel};

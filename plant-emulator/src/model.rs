@@ -35,6 +35,21 @@ impl PlantState {
     }
 }
 
+/// Per-chamber pieces of dx3/dt (see [`Model::chamber_terms`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChamberTerms {
+    /// β_e·A1/V1, N/m³.
+    pub k1: f64,
+    /// β_e·A2/V2, N/m³.
+    pub k2: f64,
+    /// Chamber 1 net inflow apart from the pump: −A1·v + Q_cv1 − Q_rv1 − Q_Li.
+    pub q1_m3_s: f64,
+    /// Chamber 2 net inflow apart from the pump: A2·v + Q_cv2 − Q_rv2 + Q_Li.
+    pub q2_m3_s: f64,
+    /// η·D·K_dr.
+    pub pump_m3_s_per_v: f64,
+}
+
 /// Validated parameters with the derived constants the derivative needs on every call.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
@@ -91,6 +106,33 @@ impl Model {
         self.orifice_k * area_m2 * dp_pa / (dp_pa * dp_pa + self.dp_tr_sq).sqrt().sqrt()
     }
 
+    /// The pieces of the load-force dynamics, per chamber: dx3/dt = k1·q1 − k2·q2 + (k1 + k2)·η·D·K_dr·u
+    /// with k_i = β_e·A_i/V_i and q_i each chamber's net inflow apart from the pump (m³/s).
+    pub fn chamber_terms(&self, x_m: f64, v_m_s: f64, p1_pa: f64, p2_pa: f64) -> ChamberTerms {
+        let p = &self.params;
+        let q_li = p.c_li_m3_per_s_pa * (p1_pa - p2_pa);
+        let x = x_m.clamp(0.0, p.l_m);
+        ChamberTerms {
+            k1: p.beta_e_pa * self.a1_m2 / (p.v10_m3 + self.a1_m2 * x),
+            k2: p.beta_e_pa * self.a2_m2 / (p.v20_m3 + self.a2_m2 * (p.l_m - x)),
+            q1_m3_s: -self.a1_m2 * v_m_s + self.orifice(p.a_cv_m2, p.p_t_pa - p1_pa)
+                - self.orifice(p.a_rv_m2, p1_pa - p.p_rv_pa)
+                - q_li,
+            q2_m3_s: self.a2_m2 * v_m_s + self.orifice(p.a_cv_m2, p.p_t_pa - p2_pa)
+                - self.orifice(p.a_rv_m2, p2_pa - p.p_rv_pa)
+                + q_li,
+            pump_m3_s_per_v: self.pump_q_per_v,
+        }
+    }
+
+    /// The load-force dynamics in the paper's form (eq. 12 with the model page's corrections):
+    /// dx3/dt = f3 + g3·u for x3 = p1·A1 − p2·A2, evaluated at a state. Returns (f3 in N/s, g3 in
+    /// N/(s·V)). The model-based controller calls this with its nominal parameters.
+    pub fn load_force_dynamics(&self, x_m: f64, v_m_s: f64, p1_pa: f64, p2_pa: f64) -> (f64, f64) {
+        let c = self.chamber_terms(x_m, v_m_s, p1_pa, p2_pa);
+        (c.k1 * c.q1_m3_s - c.k2 * c.q2_m3_s, (c.k1 + c.k2) * c.pump_m3_s_per_v)
+    }
+
     /// dy/dt for y = [x, v, p1, p2] at command `u_v` (already saturated) and external load
     /// `f_ext_n`. At an end stop a force pushing into the stop produces no motion.
     pub fn derivative(&self, y: &Vector4<f64>, u_v: f64, f_ext_n: f64) -> Vector4<f64> {
@@ -120,5 +162,26 @@ impl Model {
         let dp1 = p.beta_e_pa / v1 * (q_p - self.a1_m2 * dx + q_cv1 - q_rv1 - q_li);
         let dp2 = p.beta_e_pa / v2 * (-q_p + self.a2_m2 * dx + q_cv2 - q_rv2 + q_li);
         Vector4::new(dx, dv, dp1, dp2)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn load_force_dynamics_agree_with_the_derivative() {
+        let model = Model::new(PlantParams::default()).unwrap();
+        for (x, v, p1, p2, u) in
+            [(0.25, 0.05, 30.0e5, 40.0e5, 2.0), (0.1, -0.08, 0.9e5, 101.2e5, -6.0), (0.45, 0.0, 1.0e5, 0.95e5, 0.5)]
+        {
+            let d = model.derivative(&Vector4::new(x, v, p1, p2), u, 0.0);
+            let x3_dot = d[2] * model.a1_m2 - d[3] * model.a2_m2;
+            let (f3, g3) = model.load_force_dynamics(x, v, p1, p2);
+            assert!((f3 + g3 * u - x3_dot).abs() <= 1e-9 * x3_dot.abs().max(1.0), "{x3_dot} vs {}", f3 + g3 * u);
+        }
+        // the scales quoted on the model page: g3 about 3e4 N/(s·V) at mid-stroke
+        let (_, g3) = model.load_force_dynamics(0.25, 0.0, 1e5, 1e5);
+        assert!((2.5e4..3.5e4).contains(&g3), "{g3}");
     }
 }

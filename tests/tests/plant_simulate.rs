@@ -1,7 +1,7 @@
 //! `plant-emulator simulate` as a user runs it: the bundled example, and bad input of every kind.
 #![allow(clippy::unwrap_used)]
 
-use ehps_integration_tests::{repo_root, run};
+use ehps_integration_tests::{assert_usage_error, repo_root, run, write_file};
 
 #[test]
 fn simulates_the_bundled_example() {
@@ -56,11 +56,7 @@ fn parameter_overrides_change_the_run() {
 #[test]
 fn bad_input_exits_2_with_a_message_that_names_the_problem() {
     let dir = tempfile::tempdir().unwrap();
-    let write = |name: &str, text: &str| {
-        let p = dir.path().join(name);
-        std::fs::write(&p, text).unwrap();
-        p.to_str().unwrap().to_string()
-    };
+    let write = |name: &str, text: &str| write_file(dir.path(), name, text);
     let good_csv = write("good.csv", "t,u\n0,1\n0.0001,1\n");
     let out = dir.path().join("out.csv").to_str().unwrap().to_string();
     let cases: Vec<(Vec<String>, &str)> = vec![
@@ -76,11 +72,6 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
     for (extra, needle) in cases {
         let mut args = vec!["simulate".to_string(), "--output".into(), out.clone(), "--input".into()];
         args.extend(extra);
-        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
-        let o = run("plant-emulator", &refs);
-        let stderr = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
-        assert!(stderr.contains(needle), "{args:?}: expected `{needle}` in {stderr}");
-        assert!(!stderr.contains("panicked"), "{stderr}");
+        assert_usage_error("plant-emulator", &args, needle);
     }
 }

@@ -1,0 +1,44 @@
+//! `controller`: the paper's controllers as a program. `simulate` runs the offline closed-loop
+//! study against the plant model (no bus) and writes metrics, per-step CSVs and the paper's
+//! Figs. 4 and 5; the bus-facing `run` comes with the transport.
+
+mod plot;
+mod simulate;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use ehps_cli::CommonArgs;
+
+#[derive(Debug, Parser)]
+#[command(name = "controller", version, about = "EHPS position controllers (PID, ACPID, adaptive BSMC, BSM-RBF)")]
+struct Cli {
+    #[command(flatten)]
+    common: CommonArgs,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Offline closed-loop study against the plant model: metrics.json, <algorithm>.csv, figures.
+    Simulate(simulate::SimulateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    cli.common.init_logging();
+    let result = match &cli.command {
+        Command::Simulate(args) => simulate::run(&cli.common, args),
+    };
+    ehps_cli::exit_with(result)
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn cli_definition_is_consistent() {
+        use clap::CommandFactory;
+        super::Cli::command().debug_assert();
+    }
+}

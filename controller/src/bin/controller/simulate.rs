@@ -1,0 +1,231 @@
+//! `controller simulate`: the offline study of the paper's Figs. 4 and 5.
+
+use std::collections::BTreeMap;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::Context;
+use ehps_cli::{read_input, usage, CommonArgs};
+use ehps_control::scenario::{ReferenceSpec, Scenario};
+use ehps_control::study::{self, Metrics, StudySetup};
+use ehps_control::{ControllerConfig, Internals};
+use ehps_plant::PlantParams;
+use ehps_protocol::AlgorithmId;
+use serde::Serialize;
+
+use crate::plot::{figures, Series};
+
+/// Which algorithms to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AlgorithmArg {
+    /// PID.
+    Pid,
+    /// Actor-critic PID.
+    Acpid,
+    /// Adaptive backstepping sliding mode (model-based).
+    Bsmc,
+    /// The paper's model-free BSM-RBF.
+    Proposed,
+    /// All four.
+    All,
+}
+
+impl AlgorithmArg {
+    fn algorithms(self) -> Vec<AlgorithmId> {
+        match self {
+            AlgorithmArg::Pid => vec![AlgorithmId::Pid],
+            AlgorithmArg::Acpid => vec![AlgorithmId::Acpid],
+            AlgorithmArg::Bsmc => vec![AlgorithmId::Bsmc],
+            AlgorithmArg::Proposed => vec![AlgorithmId::Proposed],
+            AlgorithmArg::All => AlgorithmId::ALL.to_vec(),
+        }
+    }
+}
+
+/// Arguments of `controller simulate`.
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {
+    /// Algorithm to run.
+    #[arg(long, value_enum, default_value = "all")]
+    algorithm: AlgorithmArg,
+    /// Scenario TOML (reference, duration, rate, sensors, load); default: the paper's.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Plant parameter overrides (TOML, as `plant-emulator simulate --params`); the controllers
+    /// keep the nominal plant.
+    #[arg(long)]
+    plant: Option<PathBuf>,
+    /// Controller settings overrides (TOML: [pid], [acpid], [bsmc], [proposed]).
+    #[arg(long)]
+    gains: Option<PathBuf>,
+    /// Simulated time in s (overrides the scenario).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Controller rate in Hz, dividing 10 000 (overrides the scenario).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Seed of the random draws (overrides the scenario).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Output directory (created if missing).
+    #[arg(long)]
+    out: PathBuf,
+}
+
+#[derive(Serialize)]
+struct MetricsJson {
+    #[serde(flatten)]
+    metrics: Metrics,
+    wall_time_s: f64,
+}
+
+fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
+    let mut scenario = match &args.scenario {
+        None => Scenario::default(),
+        Some(p) => {
+            Scenario::from_toml(&read_input(p, "scenario")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    if let ReferenceSpec::Csv { path } = &scenario.reference {
+        let text = read_input(path, "reference CSV")?;
+        scenario.reference =
+            ReferenceSpec::table_from_csv(&text).map_err(|e| usage(format!("{}: {e}", path.display())))?;
+    }
+    if let Some(d) = args.duration {
+        scenario.duration_s = d;
+    }
+    if let Some(r) = args.rate {
+        scenario.rate_hz = r;
+    }
+    if let Some(s) = args.seed {
+        scenario.seed = s;
+    }
+    let plant = match &args.plant {
+        None => PlantParams::default(),
+        Some(p) => PlantParams::from_toml(&read_input(p, "plant parameters")?)
+            .map_err(|e| usage(format!("{}: {e}", p.display())))?,
+    };
+    let controllers = match &args.gains {
+        None => ControllerConfig::default(),
+        Some(p) => {
+            ControllerConfig::from_toml(&read_input(p, "gains")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    scenario.validate(plant.l_m).map_err(usage)?;
+    scenario.plant_steps_per_period(ehps_plant::DEFAULT_STEP_S).map_err(usage)?;
+    Ok(StudySetup { plant, nominal: PlantParams::default(), controllers, scenario })
+}
+
+fn write_row(out: &mut impl Write, row: &study::StudyRow, values: &mut [f64]) -> std::io::Result<()> {
+    write!(out, "{:.4},{},{},{},{}", row.t_s, row.x_d_m, row.x_m, row.e_m, row.u_v)?;
+    let n = row.output.column_names().len();
+    row.output.write_values(&mut values[..n]);
+    for v in &values[..n] {
+        write!(out, ",{v}")?;
+    }
+    writeln!(out)
+}
+
+/// Runs one algorithm, streaming its CSV; returns its metrics, wall time and plot series.
+fn run_one(
+    common: &CommonArgs,
+    algorithm: AlgorithmId,
+    setup: &StudySetup,
+    dir: &Path,
+) -> anyhow::Result<(MetricsJson, Series)> {
+    let csv_path = dir.join(format!("{}.csv", algorithm.name()));
+    let file = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
+    let mut csv = BufWriter::new(file);
+    let steps = (setup.scenario.duration_s * setup.scenario.rate_hz).round().max(1.0) as usize;
+    let decimate = (steps / 4000).max(1);
+    let mut points = Vec::with_capacity(steps / decimate + 1);
+    let mut values = [0.0; 32];
+    let mut header_written = false;
+    let mut io_error: Option<std::io::Error> = None;
+    let bar = common.progress(100, algorithm.name());
+    let started = Instant::now();
+    let metrics = study::run(
+        algorithm,
+        setup,
+        |row| {
+            if io_error.is_some() {
+                return;
+            }
+            let result = (|| {
+                if !header_written {
+                    header_written = true;
+                    writeln!(csv, "t,x_d,x,e,u,{}", row.output.column_names().join(","))?;
+                }
+                write_row(&mut csv, row, &mut values)
+            })();
+            if let Err(e) = result {
+                io_error = Some(e);
+            }
+            if points.len() * decimate <= (row.t_s * setup.scenario.rate_hz).round() as usize {
+                points.push([row.t_s, row.x_d_m, row.x_m, row.e_m]);
+            }
+        },
+        |fraction| bar.set_position((fraction * 100.0) as u64),
+    )
+    .map_err(usage)?;
+    let wall_time_s = started.elapsed().as_secs_f64();
+    bar.finish_and_clear();
+    if let Some(e) = io_error {
+        return Err(e).with_context(|| format!("cannot write {}", csv_path.display()));
+    }
+    csv.flush().with_context(|| format!("cannot write {}", csv_path.display()))?;
+    tracing::info!(algorithm = algorithm.name(), wall_time_s, "wrote {}", csv_path.display());
+    Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points }))
+}
+
+fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId]) -> String {
+    let mut t = String::from(
+        "algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  IAE [mm·s]  RMS u [V]  max|u| [V]     steps  wall [s]\n",
+    );
+    for a in order {
+        if let Some(r) = results.get(a.name()) {
+            let m = &r.metrics;
+            t.push_str(&format!(
+                "{:<10} {:>11.4} {:>12.4} {:>18.4} {:>11.3} {:>10.3} {:>11.3} {:>9} {:>9.3}\n",
+                a.name(),
+                m.rms_error_m * 1e3,
+                m.max_abs_error_m * 1e3,
+                m.max_abs_error_steady_m * 1e3,
+                m.iae_m_s * 1e3,
+                m.rms_u_v,
+                m.max_abs_u_v,
+                m.steps,
+                r.wall_time_s
+            ));
+        }
+    }
+    t
+}
+
+/// `controller simulate`.
+pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
+    let setup = setup(args)?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let algorithms = args.algorithm.algorithms();
+    let mut results = BTreeMap::new();
+    let mut series = Vec::new();
+    for &a in &algorithms {
+        let (metrics, s) = run_one(common, a, &setup, &args.out)?;
+        results.insert(a.name(), metrics);
+        series.push(s);
+    }
+    let json_path = args.out.join("metrics.json");
+    let json = serde_json::to_string_pretty(&results).context("serialising metrics")?;
+    std::fs::write(&json_path, json + "\n").with_context(|| format!("cannot write {}", json_path.display()))?;
+    figures(&args.out, &series)?;
+    print!("{}", table(&results, &algorithms));
+    println!(
+        "scenario: {} s at {} Hz, seed {}; wrote {}/{{metrics.json,<algorithm>.csv,tracking.png,error.png}}",
+        setup.scenario.duration_s,
+        setup.scenario.rate_hz,
+        setup.scenario.seed,
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,46 @@
+//! The control crate's one error type.
+
+/// What can go wrong when configuring a controller or a study.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ControlError {
+    /// A gain or limit has a value the algorithm cannot run with.
+    #[error("{what}.{name} = {value}: {rule}")]
+    InvalidGain {
+        /// Which settings (`pid`, `bsmc`, `acpid.acnn`, …).
+        what: &'static str,
+        /// The setting's name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// The rule it breaks.
+        rule: &'static str,
+    },
+    /// A scenario value is unusable (the text says which and why).
+    #[error("scenario: {0}")]
+    Scenario(String),
+    /// A configuration file did not parse; the text is the parser's, naming key and position.
+    #[error("{0}")]
+    Config(String),
+}
+
+/// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and > 0.
+pub(crate) fn require_positive(what: &'static str, values: &[(&'static str, f64)]) -> Result<(), ControlError> {
+    require(what, values, |v| v > 0.0, "must be > 0")
+}
+
+/// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and >= 0.
+pub(crate) fn require_non_negative(what: &'static str, values: &[(&'static str, f64)]) -> Result<(), ControlError> {
+    require(what, values, |v| v >= 0.0, "must be >= 0")
+}
+
+fn require(
+    what: &'static str,
+    values: &[(&'static str, f64)],
+    ok: impl Fn(f64) -> bool,
+    rule: &'static str,
+) -> Result<(), ControlError> {
+    match values.iter().find(|(_, v)| !(v.is_finite() && ok(*v))) {
+        Some(&(name, value)) => Err(ControlError::InvalidGain { what, name, value, rule }),
+        None => Ok(()),
+    }
+}

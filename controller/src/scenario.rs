@@ -1,0 +1,301 @@
+//! Scenarios of the closed-loop study: reference trajectory, duration, control rate, sensors and
+//! external load, from TOML. The default is the paper's: x_d = 0.25 + 0.15·sin(π·t/5) m for 20 s
+//! at 10 kHz, ideal sensors, no load.
+
+use ehps_plant::SensorConfig;
+use serde::{Deserialize, Serialize};
+
+use crate::types::Reference;
+use crate::ControlError;
+
+/// A value that starts at a time.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimedValue {
+    /// From this time on, s.
+    pub t_s: f64,
+    /// The value (m for references, N for loads).
+    pub value: f64,
+}
+
+/// The reference trajectory.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum ReferenceSpec {
+    /// offset + amplitude·sin(2π·t/period).
+    Sine {
+        /// m.
+        offset_m: f64,
+        /// m.
+        amplitude_m: f64,
+        /// s.
+        period_s: f64,
+    },
+    /// Piecewise constant: `initial_m`, then each step's value from its time on.
+    Steps {
+        /// m.
+        initial_m: f64,
+        /// Sorted by time.
+        steps: Vec<TimedValue>,
+    },
+    /// A `t,x` CSV (s, m), linearly interpolated; the path is read by the binary.
+    Csv {
+        /// Path of the CSV, relative to the working directory.
+        path: std::path::PathBuf,
+    },
+    /// Points (t, x) already loaded (what `Csv` becomes).
+    #[serde(skip)]
+    Table(Vec<(f64, f64)>),
+}
+
+impl Default for ReferenceSpec {
+    fn default() -> Self {
+        ReferenceSpec::Sine { offset_m: 0.25, amplitude_m: 0.15, period_s: 10.0 }
+    }
+}
+
+impl ReferenceSpec {
+    /// The reference and its derivatives at `t_s`. Steps and tables have zero higher derivatives
+    /// (a table's velocity is its segment's slope).
+    pub fn at(&self, t_s: f64) -> Reference {
+        match self {
+            ReferenceSpec::Sine { offset_m, amplitude_m, period_s } => {
+                let w = 2.0 * std::f64::consts::PI / period_s;
+                let (s, c) = (w * t_s).sin_cos();
+                Reference {
+                    x_m: offset_m + amplitude_m * s,
+                    v_m_s: amplitude_m * w * c,
+                    a_m_s2: -amplitude_m * w * w * s,
+                    j_m_s3: -amplitude_m * w * w * w * c,
+                }
+            }
+            ReferenceSpec::Steps { initial_m, steps } => {
+                let x = steps.iter().take_while(|s| s.t_s <= t_s).last().map_or(*initial_m, |s| s.value);
+                Reference { x_m: x, ..Reference::default() }
+            }
+            ReferenceSpec::Table(points) => {
+                let i = points.partition_point(|p| p.0 <= t_s);
+                if i == 0 {
+                    return Reference { x_m: points.first().map_or(0.0, |p| p.1), ..Reference::default() };
+                }
+                if i >= points.len() {
+                    return Reference { x_m: points.last().map_or(0.0, |p| p.1), ..Reference::default() };
+                }
+                let (a, b) = (points[i - 1], points[i]);
+                let slope = (b.1 - a.1) / (b.0 - a.0);
+                Reference { x_m: a.1 + slope * (t_s - a.0), v_m_s: slope, ..Reference::default() }
+            }
+            ReferenceSpec::Csv { .. } => Reference::default(),
+        }
+    }
+
+    /// Parses a `t,x` CSV into a [`ReferenceSpec::Table`].
+    pub fn table_from_csv(text: &str) -> Result<Self, ControlError> {
+        let mut points = Vec::new();
+        for (i, line) in text.lines().enumerate() {
+            let line = line.trim();
+            if line.is_empty() || (i == 0 && line.replace(' ', "") == "t,x") {
+                continue;
+            }
+            let bad = |why: &str| ControlError::Scenario(format!("reference CSV line {}: {why}", i + 1));
+            let (t, x) = line.split_once(',').ok_or_else(|| bad("expected `t,x`"))?;
+            let t: f64 = t.trim().parse().map_err(|_| bad("t is not a number"))?;
+            let x: f64 = x.trim().parse().map_err(|_| bad("x is not a number"))?;
+            if !t.is_finite() || !x.is_finite() || points.last().is_some_and(|p: &(f64, f64)| p.0 >= t) {
+                return Err(bad("values must be finite and t strictly increasing"));
+            }
+            points.push((t, x));
+        }
+        if points.is_empty() {
+            return Err(ControlError::Scenario("reference CSV has no points".into()));
+        }
+        Ok(ReferenceSpec::Table(points))
+    }
+
+    /// Lowest and highest position the reference visits.
+    fn bounds(&self) -> (f64, f64) {
+        match self {
+            ReferenceSpec::Sine { offset_m, amplitude_m, .. } => {
+                (offset_m - amplitude_m.abs(), offset_m + amplitude_m.abs())
+            }
+            ReferenceSpec::Steps { initial_m, steps } => {
+                steps.iter().fold((*initial_m, *initial_m), |(lo, hi), s| (lo.min(s.value), hi.max(s.value)))
+            }
+            ReferenceSpec::Table(p) => {
+                p.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| (lo.min(q.1), hi.max(q.1)))
+            }
+            ReferenceSpec::Csv { .. } => (0.0, 0.0),
+        }
+    }
+}
+
+/// The external load F_ext(t).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LoadProfile {
+    /// The plant parameters' constant `F_ext`.
+    #[default]
+    FromPlant,
+    /// A constant load, N.
+    Constant {
+        /// N.
+        f_ext_n: f64,
+    },
+    /// Piecewise constant, N.
+    Steps {
+        /// N.
+        initial_n: f64,
+        /// Sorted by time.
+        steps: Vec<TimedValue>,
+    },
+    /// offset + amplitude·sin(2π·t/period), N.
+    Sine {
+        /// N.
+        offset_n: f64,
+        /// N.
+        amplitude_n: f64,
+        /// s.
+        period_s: f64,
+    },
+}
+
+impl LoadProfile {
+    /// F_ext at `t_s`; `plant_f_ext_n` is the plant parameters' constant.
+    pub fn at(&self, t_s: f64, plant_f_ext_n: f64) -> f64 {
+        match self {
+            LoadProfile::FromPlant => plant_f_ext_n,
+            LoadProfile::Constant { f_ext_n } => *f_ext_n,
+            LoadProfile::Steps { initial_n, steps } => {
+                steps.iter().take_while(|s| s.t_s <= t_s).last().map_or(*initial_n, |s| s.value)
+            }
+            LoadProfile::Sine { offset_n, amplitude_n, period_s } => {
+                offset_n + amplitude_n * (2.0 * std::f64::consts::PI * t_s / period_s).sin()
+            }
+        }
+    }
+}
+
+/// A closed-loop scenario.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// Simulated time, s.
+    pub duration_s: f64,
+    /// Controller rate, Hz (10 000 divided by a whole number: the plant steps at 0.1 ms).
+    pub rate_hz: f64,
+    /// Seed of every random draw (sensor noise, eq. 34's perturbations).
+    pub seed: u64,
+    /// Reference trajectory.
+    pub reference: ReferenceSpec,
+    /// Sensor model (quantisation to the protocol's resolution, noise).
+    pub sensors: SensorConfig,
+    /// External load.
+    pub load: LoadProfile,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            duration_s: 20.0,
+            rate_hz: 10_000.0,
+            seed: 1,
+            reference: ReferenceSpec::default(),
+            sensors: SensorConfig { quantize: false, ..SensorConfig::default() },
+            load: LoadProfile::default(),
+        }
+    }
+}
+
+impl Scenario {
+    /// Parses a scenario TOML on top of the defaults; unknown keys are errors.
+    pub fn from_toml(text: &str) -> Result<Self, ControlError> {
+        toml::from_str(text).map_err(|e| ControlError::Config(e.to_string()))
+    }
+
+    /// Plant steps (0.1 ms each) per control period; fails unless the rate divides 10 kHz.
+    pub fn plant_steps_per_period(&self, plant_step_s: f64) -> Result<usize, ControlError> {
+        let n = 1.0 / (self.rate_hz * plant_step_s);
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
+            return Err(ControlError::Scenario(format!(
+                "rate_hz = {} must divide {} Hz (the plant's 0.1 ms step) by a whole number",
+                self.rate_hz,
+                1.0 / plant_step_s
+            )));
+        }
+        Ok(n.round() as usize)
+    }
+
+    /// Checks the scenario against a plant of stroke `stroke_m`.
+    pub fn validate(&self, stroke_m: f64) -> Result<(), ControlError> {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
+            return Err(ControlError::Scenario(format!("duration_s = {} must be in (0, 86400]", self.duration_s)));
+        }
+        if let ReferenceSpec::Sine { period_s, .. } = &self.reference {
+            if !(period_s.is_finite() && *period_s > 0.0) {
+                return Err(ControlError::Scenario(format!("reference.period_s = {period_s} must be > 0")));
+            }
+        }
+        if let ReferenceSpec::Csv { path } = &self.reference {
+            return Err(ControlError::Scenario(format!("reference CSV {} was not loaded", path.display())));
+        }
+        let (lo, hi) = self.reference.bounds();
+        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
+            return Err(ControlError::Scenario(format!(
+                "the reference spans [{lo}, {hi}] m, outside the stroke [0, {stroke_m}] m"
+            )));
+        }
+        if let LoadProfile::Sine { period_s, .. } = &self.load {
+            if !(period_s.is_finite() && *period_s > 0.0) {
+                return Err(ControlError::Scenario(format!("load.period_s = {period_s} must be > 0")));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_is_the_papers_scenario() {
+        let s = Scenario::default();
+        let r = s.reference.at(2.5);
+        assert!((r.x_m - 0.40).abs() < 1e-12); // sin(π/2) at t = 2.5 s
+        assert!(r.v_m_s.abs() < 1e-12);
+        assert!((s.reference.at(0.0).v_m_s - 0.15 * std::f64::consts::PI / 5.0).abs() < 1e-12);
+        assert_eq!(s.plant_steps_per_period(1e-4).unwrap(), 1);
+        assert!(s.validate(0.5).is_ok());
+    }
+
+    #[test]
+    fn parses_and_rejects() {
+        let s = Scenario::from_toml(
+            "duration_s = 5.0\nrate_hz = 1000.0\n[reference]\nkind = \"steps\"\ninitial_m = 0.2\nsteps = [{ t_s = 1.0, value = 0.3 }]\n[load]\nkind = \"constant\"\nf_ext_n = 300.0\n",
+        )
+        .unwrap();
+        assert_eq!(s.plant_steps_per_period(1e-4).unwrap(), 10);
+        assert_eq!(s.reference.at(0.5).x_m, 0.2);
+        assert_eq!(s.reference.at(1.5).x_m, 0.3);
+        assert_eq!(s.load.at(3.0, 0.0), 300.0);
+        assert!(Scenario::from_toml("duraton_s = 1.0").unwrap_err().to_string().contains("duraton_s"));
+        let bad_rate = Scenario { rate_hz: 3000.0, ..Scenario::default() };
+        assert!(bad_rate.plant_steps_per_period(1e-4).is_err());
+        let outside = Scenario {
+            reference: ReferenceSpec::Sine { offset_m: 0.4, amplitude_m: 0.2, period_s: 1.0 },
+            ..Scenario::default()
+        };
+        assert!(outside.validate(0.5).is_err());
+        assert!(Scenario { duration_s: -1.0, ..Scenario::default() }.validate(0.5).is_err());
+    }
+
+    #[test]
+    fn csv_tables_interpolate() {
+        let t = ReferenceSpec::table_from_csv("t,x\n0,0.2\n1,0.3\n").unwrap();
+        let r = t.at(0.5);
+        assert!((r.x_m - 0.25).abs() < 1e-12 && (r.v_m_s - 0.1).abs() < 1e-12);
+        assert_eq!(t.at(5.0).x_m, 0.3);
+        assert!(ReferenceSpec::table_from_csv("t,x\n1,0.2\n0,0.3\n").is_err());
+        assert!(ReferenceSpec::table_from_csv("t,x\n0,abc\n").is_err());
+    }
+}

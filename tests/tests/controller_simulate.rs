@@ -1,0 +1,127 @@
+//! `controller simulate` as a user runs it: the outputs it promises, and bad input of every kind.
+#![allow(clippy::unwrap_used)]
+
+use ehps_integration_tests::{assert_usage_error, repo_root, run, write_file};
+
+#[test]
+fn writes_metrics_csvs_and_figures_for_every_algorithm() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    let o = run(
+        "controller",
+        &["simulate", "--algorithm", "all", "--duration", "1", "--rate", "1000", "--out", out.to_str().unwrap()],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for name in ["pid", "acpid", "bsmc", "proposed"] {
+        assert!(stdout.lines().any(|l| l.starts_with(name)), "table lacks {name}: {stdout}");
+        let csv = std::fs::read_to_string(out.join(format!("{name}.csv"))).unwrap();
+        let mut lines = csv.lines();
+        let header = lines.next().unwrap();
+        assert!(header.starts_with("t,x_d,x,e,u,"), "{header}");
+        let columns = header.split(',').count();
+        let rows: Vec<&str> = lines.collect();
+        assert_eq!(rows.len(), 1000, "{name}: one row per control step");
+        assert!(rows.iter().all(|r| r.split(',').count() == columns && r.split(',').all(|v| v.parse::<f64>().is_ok())));
+    }
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    for name in ["pid", "acpid", "bsmc", "proposed"] {
+        let m = &metrics[name];
+        for key in [
+            "rms_error_m",
+            "max_abs_error_m",
+            "max_abs_error_steady_m",
+            "iae_m_s",
+            "rms_u_v",
+            "max_abs_u_v",
+            "steps",
+            "wall_time_s",
+        ] {
+            assert!(m[key].is_number(), "{name}.{key} missing: {m}");
+        }
+        assert_eq!(m["steps"], 1000);
+    }
+    for figure in ["tracking.png", "error.png"] {
+        let bytes = std::fs::read(out.join(figure)).unwrap();
+        assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{figure} is not a PNG");
+        assert!(bytes.len() > 10_000, "{figure} is suspiciously small");
+    }
+    let svg = std::fs::read_to_string(out.join("tracking.svg")).unwrap();
+    assert!(svg.contains("<svg") && svg.contains("t [s]") && svg.contains("proposed"));
+}
+
+#[test]
+fn bundled_scenarios_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for scenario in ["paper.toml", "paper-1khz-bus.toml", "steps-with-load.toml"] {
+        let path = repo_root().join("scenarios").join(scenario);
+        let out = dir.path().join(scenario);
+        let args = [
+            "simulate",
+            "--algorithm",
+            "proposed",
+            "--duration",
+            "0.5",
+            "--scenario",
+            path.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        let o = run("controller", &args);
+        assert!(o.status.success(), "{scenario}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let plant = repo_root().join("scenarios/plant-mismatch.toml");
+    let out = dir.path().join("mismatch");
+    let args = [
+        "simulate",
+        "--algorithm",
+        "bsmc",
+        "--duration",
+        "0.5",
+        "--plant",
+        plant.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    assert!(run("controller", &args).status.success());
+}
+
+#[test]
+fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str| write_file(dir.path(), name, text);
+    let out = dir.path().join("out").to_str().unwrap().to_string();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--rate".into(), "3000".into()], "divide"),
+        (vec!["--duration=-1".into()], "duration_s"),
+        (vec!["--scenario".into(), write("s1.toml", "duraton_s = 1.0\n")], "duraton_s"),
+        (
+            vec![
+                "--scenario".into(),
+                write(
+                    "s2.toml",
+                    "[reference]\nkind = \"sine\"\noffset_m = 0.45\namplitude_m = 0.15\nperiod_s = 10.0\n",
+                ),
+            ],
+            "stroke",
+        ),
+        (
+            vec!["--scenario".into(), write("s3.toml", "[reference]\nkind = \"csv\"\npath = \"/no/such.csv\"\n")],
+            "cannot read",
+        ),
+        (vec!["--gains".into(), write("g1.toml", "[pid]\nK_P = -1.0\n")], "K_P"),
+        (vec!["--gains".into(), write("g2.toml", "[bsmc.gains]\nlambda = 0.0\n")], "lambda"),
+        (vec!["--gains".into(), write("g3.toml", "[proposed.rbf]\ngama_f = 1.0\n")], "gama_f"),
+        (vec!["--plant".into(), write("p.toml", "m = -5.0\n")], "`m`"),
+        (vec!["--algorithm".into(), "lqr".into()], "lqr"),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec!["simulate".to_string(), "--out".into(), out.clone()];
+        if !extra.iter().any(|a| a.starts_with("--duration")) {
+            args.extend(["--duration".to_string(), "0.1".to_string()]);
+        }
+        args.extend(extra);
+        assert_usage_error("controller", &args, needle);
+    }
+}
