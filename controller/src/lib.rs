@@ -16,6 +16,7 @@ pub mod algorithms;
 pub mod backstepping;
 mod error;
 pub mod levant;
+pub mod node;
 pub mod pid;
 pub mod rbf;
 pub mod scenario;

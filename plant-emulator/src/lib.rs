@@ -16,6 +16,7 @@
 mod error;
 mod integrator;
 mod model;
+pub mod node;
 pub mod open_loop;
 mod params;
 mod sensor;

@@ -1,5 +1,5 @@
 //! `plant-emulator`: the EHPS plant as a program. `simulate` runs the model open loop from a
-//! command table; the bus-facing `run` comes with the transport.
+//! command table; `run` puts it on a CAN bus as the node the controller talks to.
 
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
@@ -35,6 +35,67 @@ enum Command {
         #[arg(long)]
         params: Option<PathBuf>,
     },
+    /// Run on a CAN bus: Sensors every control period, PumpCommand applied, watchdog, Status.
+    Run(RunArgs),
+}
+
+#[derive(Debug, clap::Args)]
+struct RunArgs {
+    #[command(flatten)]
+    bus: ehps_bus::cli::BusArgs,
+    /// Plant parameter overrides (TOML, names as in shared/ehps-model.md).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Control rate, Hz (a divisor of 10 000); overrides the node configuration.
+    #[arg(long)]
+    rate: Option<f64>,
+    /// Advance one control period per valid command, as fast as the loop goes.
+    #[arg(long)]
+    lockstep: bool,
+    /// Node settings (TOML: rate_hz, watchdog_periods, lockstep_timeout_s, ramp_time_s,
+    /// status_period_s, [sensors], [ids]).
+    #[arg(long, value_name = "NODE.toml")]
+    node_config: Option<PathBuf>,
+}
+
+fn run(args: &RunArgs) -> anyhow::Result<()> {
+    use ehps_plant::node::{PlantNode, PlantNodeConfig};
+    let params = load_params(args.params.as_deref())?;
+    let mut config: PlantNodeConfig = match &args.node_config {
+        None => PlantNodeConfig::default(),
+        Some(p) => {
+            toml::from_str(&read_input(p, "node configuration")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    if let Some(r) = args.rate {
+        config.rate_hz = r;
+    }
+    config.lockstep |= args.lockstep;
+    let faults = args.bus.fault_config().map_err(usage)?;
+    let plant = Plant::new(Model::new(params).map_err(usage)?);
+    let mut node = PlantNode::new(plant, config.clone()).map_err(usage)?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
+    let report = runtime.block_on(async {
+        let mut transport = args.bus.open(faults).map_err(|e| usage(e.to_string()))?;
+        tracing::info!(bus = %args.bus.bus, rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator running");
+        let report = ehps_bus::run_node(&mut node, &mut transport, ehps_bus::cli::shutdown_signal()).await?;
+        transport.flush()?;
+        anyhow::Ok(report)
+    })?;
+    let s = node.stats();
+    let classes: Vec<String> =
+        ehps_protocol::FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), s.frames[c.index()])).collect();
+    tracing::info!(
+        periods = s.periods,
+        commands = s.commands,
+        overruns = s.overruns,
+        safe_stops = s.safe_stops,
+        sent = report.sent,
+        bus_errors = report.bus_errors,
+        "stopped; commands received: {}",
+        classes.join(" ")
+    );
+    Ok(())
 }
 
 /// Loads plant parameters: defaults, overridden by the TOML file when given.
@@ -89,6 +150,7 @@ fn main() -> ExitCode {
     cli.common.init_logging();
     let result = match &cli.command {
         Command::Simulate { input, output, params } => simulate(&cli.common, input, output, params.as_deref()),
+        Command::Run(args) => run(args),
     };
     ehps_cli::exit_with(result)
 }

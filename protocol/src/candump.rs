@@ -18,11 +18,26 @@ pub struct LogEntry {
 
 /// Formats one line, without the newline.
 pub fn format_line(secs: u64, micros: u32, interface: &str, frame: &CanFrame) -> String {
-    let mut line = format!("({secs}.{micros:06}) {interface} {:03X}#", frame.id());
+    let mut line = Vec::with_capacity(48);
+    // writing into a Vec cannot fail
+    let _ = write_line(&mut line, secs, micros, interface, frame);
+    line.pop(); // the newline
+    String::from_utf8_lossy(&line).into_owned()
+}
+
+/// Writes one line with its newline, without allocating (recordings go through this).
+pub fn write_line(
+    out: &mut impl std::io::Write,
+    secs: u64,
+    micros: u32,
+    interface: &str,
+    frame: &CanFrame,
+) -> std::io::Result<()> {
+    write!(out, "({secs}.{micros:06}) {interface} {:03X}#", frame.id())?;
     for b in frame.data() {
-        line.push_str(&format!("{b:02X}"));
+        write!(out, "{b:02X}")?;
     }
-    line
+    out.write_all(b"\n")
 }
 
 fn bad(reason: impl Into<String>) -> ProtocolError {

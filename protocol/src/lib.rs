@@ -30,6 +30,7 @@ mod error;
 mod frame;
 mod ids;
 mod message;
+pub mod node;
 mod receiver;
 pub mod signal;
 pub mod spec;
@@ -41,5 +42,6 @@ pub use message::{
     decode, encode, AlgorithmId, ControllerDiag, Decoded, GainPair, Message, NodeId, NodeState, PumpCommand, Sensors,
     Status, Sync,
 };
+pub use node::Node;
 pub use receiver::{Checked, E2eReceiver, E2eSender, FrameClass};
 pub use spec::MessageKind;

@@ -1,7 +1,9 @@
 //! `controller`: the paper's controllers as a program. `simulate` runs the offline closed-loop
 //! study against the plant model (no bus) and writes metrics, per-step CSVs and the paper's
-//! Figs. 4 and 5; the bus-facing `run` comes with the transport.
+//! Figs. 4 and 5; `run` puts the controller on a CAN bus; `replay` feeds a candump log through
+//! the decoder.
 
+mod bus;
 mod plot;
 mod simulate;
 
@@ -23,6 +25,10 @@ struct Cli {
 enum Command {
     /// Offline closed-loop study against the plant model: metrics.json, <algorithm>.csv, figures.
     Simulate(simulate::SimulateArgs),
+    /// Run on a CAN bus: one control step per Sensors frame, PumpCommand in the same period.
+    Run(bus::RunArgs),
+    /// Feed a candump log through the E2E checker and decoder; counts frames by class.
+    Replay(bus::ReplayArgs),
 }
 
 fn main() -> ExitCode {
@@ -30,6 +36,8 @@ fn main() -> ExitCode {
     cli.common.init_logging();
     let result = match &cli.command {
         Command::Simulate(args) => simulate::run(&cli.common, args),
+        Command::Run(args) => bus::run(args),
+        Command::Replay(args) => bus::replay(args),
     };
     ehps_cli::exit_with(result)
 }

@@ -1,0 +1,69 @@
+//! The bus crate's one error type.
+
+/// What the bus can report.
+#[derive(Debug, thiserror::Error)]
+pub enum BusError {
+    /// The interface could not be opened (missing, down, no permission); the text says which.
+    #[error("cannot open CAN interface {interface}: {source} (is it up? `ip link set {interface} up`)")]
+    Open {
+        /// Interface name.
+        interface: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// The transmit queue is full (ENOBUFS): the bus is saturated or the controller is off the bus.
+    #[error("transmit buffer full on {interface}")]
+    BufferFull {
+        /// Interface name.
+        interface: String,
+    },
+    /// The controller reported an error frame (bus-off, error passive, lost arbitration, …).
+    #[error("error frame on {interface}: {description}")]
+    ErrorFrame {
+        /// Interface name.
+        interface: String,
+        /// The kernel's error class, decoded.
+        description: String,
+    },
+    /// Reading or writing the socket failed otherwise.
+    #[error("CAN I/O on {interface}: {source}")]
+    Io {
+        /// Interface name.
+        interface: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// A frame that the protocol cannot carry (extended, remote or CAN FD) was received.
+    #[error("unsupported frame on {interface}: {what}")]
+    Unsupported {
+        /// Interface name.
+        interface: String,
+        /// What kind of frame.
+        what: &'static str,
+    },
+    /// The in-process bus overran this endpoint's queue: `lost` frames were dropped for it.
+    #[error("in-process bus: {lost} frames lost by a slow receiver")]
+    Lagged {
+        /// Frames dropped.
+        lost: u64,
+    },
+    /// Every other endpoint of the in-process bus is gone.
+    #[error("in-process bus closed")]
+    Closed,
+    /// Writing the candump recording failed.
+    #[error("recording to {path}: {source}")]
+    Record {
+        /// The log file.
+        path: String,
+        /// The OS error.
+        source: std::io::Error,
+    },
+}
+
+impl BusError {
+    /// True for trouble that passes (buffer full, error frames, a lagging receiver, a socket
+    /// error that a reopen may fix); false for the end of the bus.
+    pub fn is_transient(&self) -> bool {
+        !matches!(self, BusError::Closed | BusError::Record { .. })
+    }
+}

@@ -1,0 +1,102 @@
+//! The CAN transport seam of ehps-hil and the loop that drives a node over it.
+//!
+//! What it does: one small [`Transport`] trait (send a frame, receive a frame) with two
+//! implementations, [`SocketCan`] (any interface: `vcan0`, `can0`) and [`InProcessBus`] (one
+//! process, hermetic tests, the demo); wrappers around any transport for seeded fault injection
+//! ([`FaultInjector`]: drop, delay, duplicate, corrupt) and recording in candump's log format
+//! ([`Recorder`]); and [`run_node`], which feeds a sans-IO [`ehps_protocol::Node`] with frames and
+//! timer expiries on a monotonic clock, recovers from bus trouble with backoff, and measures the
+//! reaction time from a received frame to the frames it caused being sent.
+//!
+//! What it does not do: decode frames or decide anything about them. That is the nodes' job
+//! (`ehps-plant`, `ehps-control`), which know nothing of sockets.
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
+pub mod cli;
+mod error;
+mod fault;
+mod inproc;
+mod latency;
+mod record;
+mod runner;
+mod socketcan_transport;
+
+pub use error::BusError;
+pub use fault::{FaultConfig, FaultCounts, FaultInjector};
+pub use inproc::{InProcessBus, InProcessEndpoint};
+pub use latency::LatencyHistogram;
+pub use record::Recorder;
+pub use runner::{run_node, RunReport};
+pub use socketcan_transport::SocketCan;
+
+use ehps_protocol::CanFrame;
+
+/// Sends and receives classic CAN frames.
+///
+/// `recv` must be cancel-safe: the runner races it against the node's timer and drops the losing
+/// future, so a frame must never be half-taken.
+#[allow(async_fn_in_trait)] // used with generics only, never as dyn
+pub trait Transport {
+    /// Sends one frame.
+    async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError>;
+    /// Waits for the next frame from another node.
+    async fn recv(&mut self) -> Result<CanFrame, BusError>;
+    /// Tries to get working again after an error (reopen the socket, say). The default does
+    /// nothing.
+    async fn recover(&mut self) -> Result<(), BusError> {
+        Ok(())
+    }
+    /// The interface name, as in candump logs.
+    fn interface(&self) -> &str;
+}
+
+/// Either transport, so that binaries pick one at run time without boxing.
+#[derive(Debug)]
+pub enum AnyTransport {
+    /// SocketCAN.
+    SocketCan(SocketCan),
+    /// In-process bus.
+    InProcess(InProcessEndpoint),
+}
+
+impl Transport for AnyTransport {
+    async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        match self {
+            AnyTransport::SocketCan(t) => t.send(frame).await,
+            AnyTransport::InProcess(t) => t.send(frame).await,
+        }
+    }
+    async fn recv(&mut self) -> Result<CanFrame, BusError> {
+        match self {
+            AnyTransport::SocketCan(t) => t.recv().await,
+            AnyTransport::InProcess(t) => t.recv().await,
+        }
+    }
+    async fn recover(&mut self) -> Result<(), BusError> {
+        match self {
+            AnyTransport::SocketCan(t) => t.recover().await,
+            AnyTransport::InProcess(t) => t.recover().await,
+        }
+    }
+    fn interface(&self) -> &str {
+        match self {
+            AnyTransport::SocketCan(t) => t.interface(),
+            AnyTransport::InProcess(t) => t.interface(),
+        }
+    }
+}
+
+impl<T: Transport> Transport for &mut T {
+    async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
+        (**self).send(frame).await
+    }
+    async fn recv(&mut self) -> Result<CanFrame, BusError> {
+        (**self).recv().await
+    }
+    async fn recover(&mut self) -> Result<(), BusError> {
+        (**self).recover().await
+    }
+    fn interface(&self) -> &str {
+        (**self).interface()
+    }
+}

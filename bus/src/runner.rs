@@ -1,0 +1,165 @@
+//! Drives a sans-IO node over a transport on the monotonic clock: frames in, timer expiries,
+//! frames out, bus trouble recovered with backoff, and the reaction time of every frame that made
+//! the node send something. The clock is tokio's (the monotonic clock, or a paused virtual one
+//! in tests).
+
+use std::future::Future;
+use std::time::Duration;
+
+use tokio::time::Instant;
+
+use ehps_protocol::{CanFrame, Node};
+
+use crate::{BusError, LatencyHistogram, Transport};
+
+/// What a run did.
+#[derive(Debug, Clone, Default)]
+pub struct RunReport {
+    /// Frames received.
+    pub received: u64,
+    /// Frames sent.
+    pub sent: u64,
+    /// Send or receive errors (each recovered from, or the last one ended the run).
+    pub bus_errors: u64,
+    /// From a frame's arrival (when `recv` returned) to the last frame it caused being sent.
+    pub reaction: LatencyHistogram,
+}
+
+const BACKOFF_MIN: Duration = Duration::from_micros(100);
+const BACKOFF_MAX: Duration = Duration::from_secs(1);
+const SEND_TRIES: u32 = 5;
+/// Frames handled after a stop, at most (what was already queued).
+const DRAIN_LIMIT: usize = 4096;
+
+async fn flush<T: Transport>(
+    transport: &mut T,
+    out: &mut Vec<CanFrame>,
+    report: &mut RunReport,
+) -> Result<(), BusError> {
+    for frame in out.iter() {
+        let mut wait = BACKOFF_MIN;
+        let mut tries = 0;
+        loop {
+            match transport.send(frame).await {
+                Ok(()) => {
+                    report.sent += 1;
+                    break;
+                }
+                Err(e) if e.is_transient() && tries + 1 < SEND_TRIES => {
+                    report.bus_errors += 1;
+                    tries += 1;
+                    tracing::warn!("send on {}: {e}; retrying in {wait:?}", transport.interface());
+                    tokio::time::sleep(wait).await;
+                    wait = (wait * 2).min(BACKOFF_MAX);
+                }
+                Err(e) => {
+                    report.bus_errors += 1;
+                    out.clear();
+                    return Err(e);
+                }
+            }
+        }
+    }
+    out.clear();
+    Ok(())
+}
+
+/// Runs `node` over `transport` until the node is finished, `stop` completes, or the bus closes.
+/// On the way out the node's last frames (a zero command, say) are sent.
+///
+/// Transient trouble (error frames, buffer full, a lagging receiver, a socket error) is logged,
+/// reported to the node (`Status` shows it) and retried with exponential backoff from 100 µs to
+/// 1 s, reopening the socket; it never ends the run by itself.
+pub async fn run_node<N: Node, T: Transport>(
+    node: &mut N,
+    transport: &mut T,
+    stop: impl Future<Output = ()>,
+) -> Result<RunReport, BusError> {
+    let start = Instant::now();
+    let now_us = || start.elapsed().as_micros() as u64;
+    let mut out: Vec<CanFrame> = Vec::with_capacity(32);
+    let mut report = RunReport::default();
+    let mut backoff = BACKOFF_MIN;
+    let mut in_trouble = false;
+    tokio::pin!(stop);
+    let result = loop {
+        if node.finished() {
+            break Ok(());
+        }
+        let deadline = node.next_deadline_us().map(|us| start + Duration::from_micros(us));
+        let timer = async {
+            match deadline {
+                Some(d) => tokio::time::sleep_until(d).await,
+                None => std::future::pending().await,
+            }
+        };
+        tokio::select! {
+            biased;
+            () = &mut stop => {
+                // Nothing lost: frames already on the bus when the stop came are still handled.
+                for _ in 0..DRAIN_LIMIT {
+                    match tokio::time::timeout(Duration::ZERO, transport.recv()).await {
+                        Ok(Ok(frame)) => {
+                            report.received += 1;
+                            node.on_frame(now_us(), &frame, &mut out);
+                            if let Err(e) = flush(transport, &mut out, &mut report).await {
+                                tracing::warn!("{}: {e}", transport.interface());
+                            }
+                        }
+                        _ => break,
+                    }
+                }
+                break Ok(());
+            }
+            received = transport.recv() => match received {
+                Ok(frame) => {
+                    let arrived = Instant::now();
+                    report.received += 1;
+                    if in_trouble {
+                        in_trouble = false;
+                        backoff = BACKOFF_MIN;
+                        node.on_bus_trouble(true);
+                        tracing::info!("{}: frames flow again", transport.interface());
+                    }
+                    node.on_frame(now_us(), &frame, &mut out);
+                    let reacted = !out.is_empty();
+                    if let Err(e) = flush(transport, &mut out, &mut report).await {
+                        break Err(e);
+                    }
+                    if reacted {
+                        report.reaction.record(arrived.elapsed().as_nanos() as u64);
+                    }
+                }
+                Err(e) if e.is_transient() => {
+                    report.bus_errors += 1;
+                    if !in_trouble {
+                        in_trouble = true;
+                        node.on_bus_trouble(false);
+                    }
+                    tracing::warn!("{}: {e}; recovering in {backoff:?}", transport.interface());
+                    tokio::time::sleep(backoff).await;
+                    backoff = (backoff * 2).min(BACKOFF_MAX);
+                    if let Err(e) = transport.recover().await {
+                        tracing::warn!("{}: {e}", transport.interface());
+                    }
+                }
+                Err(e) => break Err(e),
+            },
+            () = timer => {
+                node.on_timer(now_us(), &mut out);
+                if let Err(e) = flush(transport, &mut out, &mut report).await {
+                    if e.is_transient() {
+                        tracing::warn!("{}: {e}", transport.interface());
+                    } else {
+                        break Err(e);
+                    }
+                }
+            }
+        }
+    };
+    node.on_shutdown(now_us(), &mut out);
+    let last = flush(transport, &mut out, &mut report).await;
+    result?;
+    last?;
+    Ok(report)
+}

@@ -1,0 +1,162 @@
+//! `controller run` (the controller on a CAN bus) and `controller replay` (a candump log through
+//! the decoder).
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use ehps_cli::{read_input, usage};
+use ehps_control::node::{ControllerNode, ControllerNodeConfig};
+use ehps_control::scenario::{ReferenceSpec, Scenario};
+use ehps_control::ControllerConfig;
+use ehps_plant::PlantParams;
+use ehps_protocol::{AlgorithmId, CanIds, E2eReceiver, FrameClass};
+
+use crate::simulate::AlgorithmArg;
+
+/// Arguments of `controller run`.
+#[derive(Debug, clap::Args)]
+pub struct RunArgs {
+    #[command(flatten)]
+    bus: ehps_bus::cli::BusArgs,
+    /// Algorithm to run.
+    #[arg(long, value_enum)]
+    algorithm: AlgorithmArg,
+    /// Scenario TOML: its reference (and seed) drive the run; default the paper's.
+    #[arg(long)]
+    scenario: Option<PathBuf>,
+    /// Controller settings overrides (TOML, as for `simulate`).
+    #[arg(long)]
+    gains: Option<PathBuf>,
+    /// Control rate, Hz: the plant's Sensors rate (overrides the node configuration).
+    #[arg(long)]
+    rate: Option<f64>,
+    /// End after this much control time, s (virtual time in lock-step).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Node settings (TOML: rate_hz, watchdog_periods, status_period_s, diag_period_s, [ids]).
+    #[arg(long, value_name = "NODE.toml")]
+    node_config: Option<PathBuf>,
+}
+
+/// `controller run`.
+pub fn run(args: &RunArgs) -> anyhow::Result<()> {
+    let algorithm = match args.algorithm {
+        AlgorithmArg::Pid => AlgorithmId::Pid,
+        AlgorithmArg::Acpid => AlgorithmId::Acpid,
+        AlgorithmArg::Bsmc => AlgorithmId::Bsmc,
+        AlgorithmArg::Proposed => AlgorithmId::Proposed,
+        AlgorithmArg::All => return Err(usage("`controller run` takes one algorithm, not `all`")),
+    };
+    let scenario = match &args.scenario {
+        None => Scenario::default(),
+        Some(p) => {
+            Scenario::from_toml(&read_input(p, "scenario")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    let reference = match &scenario.reference {
+        ReferenceSpec::Csv { path } => ReferenceSpec::table_from_csv(&read_input(path, "reference CSV")?)
+            .map_err(|e| usage(format!("{}: {e}", path.display())))?,
+        r => r.clone(),
+    };
+    let controllers = match &args.gains {
+        None => ControllerConfig::default(),
+        Some(p) => {
+            ControllerConfig::from_toml(&read_input(p, "gains")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    let mut config: ControllerNodeConfig = match &args.node_config {
+        None => ControllerNodeConfig::default(),
+        Some(p) => {
+            toml::from_str(&read_input(p, "node configuration")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
+        }
+    };
+    if let Some(r) = args.rate {
+        config.rate_hz = r;
+    }
+    if args.duration.is_some() {
+        config.duration_s = args.duration;
+    }
+    let faults = args.bus.fault_config().map_err(usage)?;
+    let mut node =
+        ControllerNode::new(algorithm, &controllers, &PlantParams::default(), reference, config.clone(), scenario.seed)
+            .map_err(usage)?;
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
+    let report = runtime.block_on(async {
+        let mut transport = args.bus.open(faults).map_err(|e| usage(e.to_string()))?;
+        tracing::info!(bus = %args.bus.bus, algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller running");
+        let report = ehps_bus::run_node(&mut node, &mut transport, ehps_bus::cli::shutdown_signal()).await?;
+        transport.flush()?;
+        anyhow::Ok(report)
+    })?;
+    let s = node.stats();
+    let classes: Vec<String> =
+        FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), s.frames[c.index()])).collect();
+    let q = |p| report.reaction.quantile_us(p).unwrap_or(f64::NAN);
+    tracing::info!(
+        steps = s.steps,
+        control_time_s = node.control_time_s(),
+        timeouts = s.timeouts,
+        sent = report.sent,
+        bus_errors = report.bus_errors,
+        reaction_p50_us = q(0.5),
+        reaction_p99_us = q(0.99),
+        reaction_max_us = report.reaction.max_ns() as f64 / 1000.0,
+        "stopped; sensors received: {}",
+        classes.join(" ")
+    );
+    Ok(())
+}
+
+/// Arguments of `controller replay`.
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// A candump log (`candump -L` format, as `--record` writes).
+    log: PathBuf,
+    /// CAN identifiers (TOML, as the [ids] table of a node configuration).
+    #[arg(long, value_name = "IDS.toml")]
+    ids: Option<PathBuf>,
+    /// Print every decoded frame as a JSON line.
+    #[arg(long)]
+    print: bool,
+}
+
+/// `controller replay`: every frame through the E2E checker and decoder; counts by class.
+pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
+    let ids: CanIds = match &args.ids {
+        None => CanIds::default(),
+        Some(p) => toml::from_str(&read_input(p, "CAN ids")?).map_err(|e| usage(format!("{}: {e}", p.display())))?,
+    };
+    ids.validate().map_err(usage)?;
+    let text = read_input(&args.log, "log")?;
+    let mut rx = E2eReceiver::new(ids);
+    let mut counts = [0u64; FrameClass::COUNT];
+    let mut malformed = 0u64;
+    for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+        let entry = match ehps_protocol::candump::parse_line(line) {
+            Ok(e) => e,
+            Err(e) => {
+                malformed += 1;
+                tracing::warn!("{} line {}: {e}", args.log.display(), i + 1);
+                continue;
+            }
+        };
+        let result = rx.check(&entry.frame);
+        counts[FrameClass::of(&result).index()] += 1;
+        if args.print {
+            let t = entry.secs as f64 + f64::from(entry.micros) * 1e-6;
+            match result {
+                Ok(c) => println!(
+                    "{}",
+                    serde_json::json!({ "t_s": t, "id": entry.frame.id(), "decoded": c.message, "lost_frames": c.lost_frames })
+                ),
+                Err(e) => {
+                    println!("{}", serde_json::json!({ "t_s": t, "id": entry.frame.id(), "error": e.to_string() }))
+                }
+            }
+        }
+    }
+    let total: u64 = counts.iter().sum();
+    let summary: Vec<String> = FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), counts[c.index()])).collect();
+    println!("frames={total} malformed_lines={malformed} {}", summary.join(" "));
+    Ok(())
+}

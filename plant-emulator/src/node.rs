@@ -1,0 +1,455 @@
+//! The plant emulator as a bus node, sans IO: integrates the model at 0.1 ms, sends `Sensors`
+//! once per control period, applies the latest valid `PumpCommand`, watches for a silent
+//! controller and reports in `Status`.
+//!
+//! Two modes. **Real time**: the runner's timer fires once per period; the node integrates one
+//! period with the command it holds and sends `Sensors`. Late timers are counted as overruns and
+//! the lost periods are skipped, not replayed. **Lock-step**: each valid command advances exactly
+//! one period, as fast as the loop goes, deterministically; `Sync` carries the period number.
+//!
+//! Watchdog: after the first valid command, `watchdog_periods` periods (real time) or as many
+//! unanswered re-sends of `Sensors` (lock-step, one every `lockstep_timeout_s`) without a valid
+//! command put the node in safe stop: the pump speed ramps to zero over `ramp_time_s` while the
+//! model keeps running in real time. A valid command resumes.
+
+use ehps_protocol::spec::fault;
+use ehps_protocol::{
+    CanFrame, CanIds, E2eReceiver, E2eSender, FrameClass, Message, Node, NodeId, NodeState, PumpCommand, Status, Sync,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::{Plant, PlantError, SensorConfig, SensorModel, DEFAULT_STEP_S};
+
+/// Settings of the plant node.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantNodeConfig {
+    /// Control rate, Hz: one `Sensors` frame per period (a divisor of 10 kHz).
+    pub rate_hz: f64,
+    /// Advance one period per valid command instead of by the clock.
+    pub lockstep: bool,
+    /// Periods without a valid command before the safe stop.
+    pub watchdog_periods: u32,
+    /// Lock-step only: wall time before `Sensors` is sent again when no command came, s.
+    pub lockstep_timeout_s: f64,
+    /// Time for the safe stop to ramp the pump from full speed to zero, s.
+    pub ramp_time_s: f64,
+    /// `Status` period, s.
+    pub status_period_s: f64,
+    /// The sensor model.
+    pub sensors: SensorConfig,
+    /// CAN identifiers.
+    pub ids: CanIds,
+}
+
+impl Default for PlantNodeConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 1000.0,
+            lockstep: false,
+            watchdog_periods: 3,
+            lockstep_timeout_s: 0.05,
+            ramp_time_s: 0.05,
+            status_period_s: 0.1,
+            sensors: SensorConfig::default(),
+            ids: CanIds::default(),
+        }
+    }
+}
+
+/// Counters of the plant node.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PlantStats {
+    /// Periods integrated.
+    pub periods: u64,
+    /// Received frames by [`FrameClass`] (index [`FrameClass::index`]).
+    pub frames: [u64; FrameClass::COUNT],
+    /// Valid commands applied.
+    pub commands: u64,
+    /// Real-time periods that started late by more than a period (and were skipped).
+    pub overruns: u64,
+    /// Times the watchdog fired.
+    pub safe_stops: u64,
+}
+
+/// The plant node.
+#[derive(Debug)]
+pub struct PlantNode {
+    config: PlantNodeConfig,
+    plant: Plant,
+    sensors: SensorModel,
+    tx: E2eSender,
+    rx: E2eReceiver,
+    steps_per_period: usize,
+    period_us: u64,
+    speed_rad_s: f64,
+    commanded_rad_s: f64,
+    state: NodeState,
+    faults: u16,
+    bus_trouble: bool,
+    last_command_us: Option<u64>,
+    unanswered: u32,
+    next_period_us: u64,
+    next_status_us: u64,
+    next_resend_us: u64,
+    started: bool,
+    stats: PlantStats,
+}
+
+impl PlantNode {
+    /// A node around `plant`; fails when the rate does not divide 10 kHz or a setting is not usable.
+    pub fn new(plant: Plant, config: PlantNodeConfig) -> Result<Self, PlantError> {
+        let n = 1.0 / (config.rate_hz * DEFAULT_STEP_S);
+        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
+            return Err(PlantError::InvalidParameter {
+                name: "rate_hz",
+                value: config.rate_hz,
+                rule: "must divide 10000 Hz by a whole number",
+            });
+        }
+        for (name, value) in [
+            ("lockstep_timeout_s", config.lockstep_timeout_s),
+            ("ramp_time_s", config.ramp_time_s),
+            ("status_period_s", config.status_period_s),
+        ] {
+            if !(value.is_finite() && value > 0.0) {
+                return Err(PlantError::InvalidParameter { name, value, rule: "must be > 0" });
+            }
+        }
+        if config.watchdog_periods == 0 {
+            return Err(PlantError::InvalidParameter { name: "watchdog_periods", value: 0.0, rule: "must be >= 1" });
+        }
+        config.ids.validate().map_err(|e| PlantError::Config(e.to_string()))?;
+        let steps_per_period = n.round() as usize;
+        Ok(Self {
+            sensors: SensorModel::new(config.sensors.clone())?,
+            tx: E2eSender::new(config.ids.clone()),
+            rx: E2eReceiver::new(config.ids.clone()),
+            period_us: (1.0e6 / config.rate_hz).round() as u64,
+            steps_per_period,
+            plant,
+            speed_rad_s: 0.0,
+            commanded_rad_s: 0.0,
+            state: NodeState::Init,
+            faults: 0,
+            bus_trouble: false,
+            last_command_us: None,
+            unanswered: 0,
+            next_period_us: 0,
+            next_status_us: 0,
+            next_resend_us: 0,
+            started: false,
+            stats: PlantStats::default(),
+            config,
+        })
+    }
+
+    /// The simulated plant.
+    pub fn plant(&self) -> &Plant {
+        &self.plant
+    }
+
+    /// Counters.
+    pub fn stats(&self) -> &PlantStats {
+        &self.stats
+    }
+
+    /// The state reported in `Status`.
+    pub fn state(&self) -> NodeState {
+        self.state
+    }
+
+    /// The pump speed applied now, rad/s.
+    pub fn speed_rad_s(&self) -> f64 {
+        self.speed_rad_s
+    }
+
+    fn push(&mut self, message: Message, out: &mut Vec<CanFrame>) {
+        // Every message the node builds is within range (sensors saturate in the sensor model).
+        if let Ok(frame) = self.tx.encode(&message) {
+            out.push(frame);
+        }
+    }
+
+    /// Integrates one period with the applied speed (ramping toward zero in safe stop) and sends
+    /// the measurement.
+    fn advance(&mut self, out: &mut Vec<CanFrame>) {
+        let period_s = self.steps_per_period as f64 * DEFAULT_STEP_S;
+        if self.state == NodeState::SafeStop {
+            let k_dr = self.plant.model().params.k_dr_rad_s_per_v;
+            let max_step = self.plant.model().params.u_max_v * k_dr * period_s / self.config.ramp_time_s;
+            self.speed_rad_s -= self.speed_rad_s.clamp(-max_step, max_step);
+        } else {
+            self.speed_rad_s = self.commanded_rad_s;
+        }
+        let u_v = self.speed_rad_s / self.plant.model().params.k_dr_rad_s_per_v;
+        let f_ext = self.plant.model().params.f_ext_n;
+        for _ in 0..self.steps_per_period {
+            self.plant.step(u_v, f_ext, DEFAULT_STEP_S);
+        }
+        self.stats.periods += 1;
+        self.send_sensors(out);
+    }
+
+    fn send_sensors(&mut self, out: &mut Vec<CanFrame>) {
+        if self.config.lockstep {
+            let step = self.stats.periods as u32;
+            self.push(Message::Sync(Sync { step }), out);
+        }
+        let m = self.sensors.measure(&self.plant.state());
+        self.push(Message::Sensors(m), out);
+    }
+
+    fn send_status(&mut self, out: &mut Vec<CanFrame>) {
+        let mut fault_code = self.faults;
+        if self.bus_trouble {
+            fault_code |= fault::BUS_ERROR;
+        }
+        let status = Status { node: NodeId::Plant, state: self.state, fault_code };
+        self.push(Message::Status(status), out);
+        // invalid-frame and overrun bits report "since the last status"
+        self.faults &= !(fault::INVALID_FRAMES | fault::OVERRUN);
+    }
+
+    fn enter_safe_stop(&mut self) {
+        if self.state != NodeState::SafeStop {
+            self.state = NodeState::SafeStop;
+            self.faults |= fault::COMMAND_TIMEOUT;
+            self.stats.safe_stops += 1;
+        }
+    }
+
+    fn start(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        self.started = true;
+        self.next_period_us = now_us + self.period_us;
+        self.next_status_us = now_us;
+        self.next_resend_us = now_us + self.resend_interval_us();
+        // the initial measurement, so that a lock-step controller can take its first step
+        self.send_sensors(out);
+    }
+
+    fn resend_interval_us(&self) -> u64 {
+        (self.config.lockstep_timeout_s * 1e6).round() as u64
+    }
+}
+
+impl Node for PlantNode {
+    fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
+        // Only commands are for the plant; other frames on the bus (its own, diagnostics,
+        // the controller's status) are someone else's.
+        if self.config.ids.kind_of(frame.id()).is_some_and(|k| k != ehps_protocol::MessageKind::PumpCommand) {
+            return;
+        }
+        let result = self.rx.check(frame);
+        let class = FrameClass::of(&result);
+        self.stats.frames[class.index()] += 1;
+        let command = match result {
+            Ok(checked) => match checked.message {
+                Message::PumpCommand(c) => c,
+                _ => return,
+            },
+            Err(_) => {
+                self.faults |= fault::INVALID_FRAMES;
+                return;
+            }
+        };
+        let PumpCommand { speed_rad_s, enable } = command;
+        self.commanded_rad_s = if enable { speed_rad_s } else { 0.0 };
+        self.stats.commands += 1;
+        self.last_command_us = Some(now_us);
+        self.unanswered = 0;
+        if matches!(self.state, NodeState::Init | NodeState::SafeStop) {
+            self.state = NodeState::Running;
+            self.faults &= !fault::COMMAND_TIMEOUT;
+        }
+        if self.config.lockstep {
+            if !self.started {
+                self.start(now_us, out);
+            }
+            self.advance(out);
+            self.next_resend_us = now_us + self.resend_interval_us();
+        }
+    }
+
+    fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if !self.started {
+            self.start(now_us, out);
+            return;
+        }
+        if self.config.lockstep {
+            if now_us >= self.next_resend_us {
+                self.next_resend_us = now_us + self.resend_interval_us();
+                if self.last_command_us.is_some() {
+                    self.unanswered += 1;
+                }
+                if self.unanswered >= self.config.watchdog_periods || self.state == NodeState::SafeStop {
+                    // no controller: keep the model running (in real time) while the pump ramps down
+                    self.enter_safe_stop();
+                    let periods = (self.config.lockstep_timeout_s * self.config.rate_hz).round().max(1.0) as u64;
+                    for _ in 0..periods {
+                        self.advance(out);
+                        // only the last measurement of the catch-up goes out
+                        out.retain(|f| f.id() == self.config.ids.status_plant);
+                    }
+                    self.send_sensors(out);
+                } else {
+                    // a lost frame must not deadlock the loop: say the same period again
+                    self.send_sensors(out);
+                }
+            }
+        } else {
+            while now_us >= self.next_period_us {
+                if now_us >= self.next_period_us + self.period_us {
+                    // more than a period late: skip the lost periods, count one overrun
+                    let behind = (now_us - self.next_period_us) / self.period_us;
+                    self.next_period_us += behind * self.period_us;
+                    self.stats.overruns += 1;
+                    self.faults |= fault::OVERRUN;
+                }
+                if let Some(last) = self.last_command_us {
+                    if now_us.saturating_sub(last) > u64::from(self.config.watchdog_periods) * self.period_us {
+                        self.enter_safe_stop();
+                    }
+                }
+                self.advance(out);
+                self.next_period_us += self.period_us;
+            }
+        }
+        if now_us >= self.next_status_us {
+            self.send_status(out);
+            self.next_status_us = now_us + (self.config.status_period_s * 1e6).round() as u64;
+        }
+    }
+
+    fn next_deadline_us(&self) -> Option<u64> {
+        if !self.started {
+            return Some(0);
+        }
+        let tick = if self.config.lockstep { self.next_resend_us } else { self.next_period_us };
+        Some(tick.min(self.next_status_us))
+    }
+
+    fn on_shutdown(&mut self, _now_us: u64, out: &mut Vec<CanFrame>) {
+        self.state = NodeState::SafeStop;
+        self.send_status(out);
+    }
+
+    fn on_bus_trouble(&mut self, recovered: bool) {
+        self.bus_trouble = !recovered;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{Model, PlantParams};
+
+    fn node(lockstep: bool) -> PlantNode {
+        let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+        PlantNode::new(plant, PlantNodeConfig { lockstep, ..PlantNodeConfig::default() }).unwrap()
+    }
+
+    fn command(tx: &mut E2eSender, speed: f64) -> CanFrame {
+        tx.encode(&Message::PumpCommand(PumpCommand { speed_rad_s: speed, enable: true })).unwrap()
+    }
+
+    fn sensors_in(out: &[CanFrame]) -> usize {
+        out.iter().filter(|f| f.id() == CanIds::default().sensors).count()
+    }
+
+    #[test]
+    fn real_time_sends_one_sensors_frame_per_period_and_counts_overruns() {
+        let mut n = node(false);
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        assert_eq!(sensors_in(&out), 1); // the initial measurement
+        let mut sent = 0;
+        for k in 1..=100u64 {
+            out.clear();
+            n.on_timer(k * 1000, &mut out);
+            sent += sensors_in(&out);
+        }
+        assert_eq!(sent, 100);
+        assert_eq!(n.stats().overruns, 0);
+        out.clear();
+        n.on_timer(100_000 + 5_500, &mut out); // 5.5 periods late
+        assert_eq!(n.stats().overruns, 1);
+        assert_eq!(sensors_in(&out), 1, "lost periods are skipped, not replayed");
+    }
+
+    #[test]
+    fn watchdog_ramps_the_pump_to_zero_and_a_command_resumes() {
+        let mut n = node(false);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        n.on_frame(500, &command(&mut tx, 100.0), &mut out);
+        n.on_timer(1000, &mut out);
+        assert_eq!(n.state(), NodeState::Running);
+        assert_eq!(n.speed_rad_s(), 100.0);
+        // silence since t = 0.5 ms: at 3 ms (2.5 periods) still running, at 4 ms (3.5) stopping
+        for k in 2..=3u64 {
+            n.on_timer(k * 1000, &mut out);
+        }
+        assert_eq!(n.state(), NodeState::Running);
+        n.on_timer(4000, &mut out);
+        assert_eq!(n.state(), NodeState::SafeStop);
+        for k in 6..=100u64 {
+            n.on_timer(k * 1000, &mut out);
+        }
+        assert_eq!(n.speed_rad_s(), 0.0, "ramped down within the ramp time");
+        n.on_frame(100_500, &command(&mut tx, 50.0), &mut out);
+        n.on_timer(101_000, &mut out);
+        assert_eq!((n.state(), n.speed_rad_s()), (NodeState::Running, 50.0));
+    }
+
+    #[test]
+    fn lockstep_advances_one_period_per_valid_command_only() {
+        let mut n = node(true);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        let c = command(&mut tx, 10.0);
+        n.on_frame(10, &c, &mut out);
+        assert_eq!(n.stats().periods, 1);
+        n.on_frame(20, &c, &mut out); // repeated counter: rejected, no step
+        assert_eq!(n.stats().periods, 1);
+        assert_eq!(n.stats().frames[FrameClass::RepeatedCounter.index()], 1);
+        let bad = CanFrame::new(u32::from(CanIds::default().pump_command), &[0xFF, 1, 2, 3, 4]).unwrap();
+        n.on_frame(30, &bad, &mut out);
+        assert_eq!(n.stats().frames[FrameClass::BadCrc.index()], 1);
+        for _ in 0..9 {
+            n.on_frame(40, &command(&mut tx, 10.0), &mut out);
+        }
+        assert_eq!(n.stats().periods, 10);
+        assert!((n.plant().time_s() - 0.010).abs() < 1e-12);
+    }
+
+    #[test]
+    fn lockstep_resends_when_a_command_is_lost_then_stops_the_pump() {
+        let mut n = node(true);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        n.on_frame(10, &command(&mut tx, 100.0), &mut out);
+        out.clear();
+        let t0 = 10 + 50_000;
+        n.on_timer(t0, &mut out);
+        assert_eq!(sensors_in(&out), 1, "the same period again");
+        assert_eq!(n.state(), NodeState::Running);
+        n.on_timer(t0 + 50_000, &mut out);
+        n.on_timer(t0 + 100_000, &mut out);
+        assert_eq!(n.state(), NodeState::SafeStop);
+        n.on_timer(t0 + 150_000, &mut out);
+        assert_eq!(n.speed_rad_s(), 0.0);
+    }
+
+    #[test]
+    fn rejects_unusable_settings() {
+        let plant = || Plant::new(Model::new(PlantParams::default()).unwrap());
+        assert!(PlantNode::new(plant(), PlantNodeConfig { rate_hz: 3000.0, ..PlantNodeConfig::default() }).is_err());
+        assert!(PlantNode::new(plant(), PlantNodeConfig { watchdog_periods: 0, ..PlantNodeConfig::default() }).is_err());
+        let ids = CanIds { sensors: 0x100, ..CanIds::default() };
+        assert!(PlantNode::new(plant(), PlantNodeConfig { ids, ..PlantNodeConfig::default() }).is_err());
+    }
+}

@@ -1,0 +1,164 @@
+//! The plant and controller nodes as they run on the bus, here on the in-process bus in one
+//! process (the hermetic twin of the vcan0 tests): lock-step tracking, faults injected on the
+//! wire, and the watchdogs.
+#![allow(clippy::unwrap_used)]
+
+use ehps_bus::{run_node, FaultConfig, FaultInjector, InProcessBus};
+use ehps_control::node::{ControllerNode, ControllerNodeConfig};
+use ehps_control::scenario::ReferenceSpec;
+use ehps_control::{ControllerConfig, Internals};
+use ehps_plant::node::{PlantNode, PlantNodeConfig};
+use ehps_plant::{Model, Plant, PlantParams, SensorConfig};
+use ehps_protocol::{AlgorithmId, CanFrame, FrameClass, Node, NodeState};
+
+/// Watches the controller: the largest |x_d − x_measured| from `from_s` on.
+struct Watched {
+    node: ControllerNode,
+    from_s: f64,
+    max_error_m: f64,
+}
+
+impl Node for Watched {
+    fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
+        let before = self.node.stats().steps;
+        self.node.on_frame(now_us, frame, out);
+        if self.node.stats().steps > before && self.node.control_time_s() > self.from_s {
+            if let Some((o, _)) = self.node.last_output() {
+                self.max_error_m = self.max_error_m.max(o.error_m().abs());
+            }
+        }
+    }
+    fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        self.node.on_timer(now_us, out)
+    }
+    fn next_deadline_us(&self) -> Option<u64> {
+        self.node.next_deadline_us()
+    }
+    fn finished(&self) -> bool {
+        self.node.finished()
+    }
+    fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        self.node.on_shutdown(now_us, out)
+    }
+}
+
+fn plant_node(lockstep: bool) -> PlantNode {
+    let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+    let config = PlantNodeConfig { lockstep, sensors: SensorConfig::default(), ..PlantNodeConfig::default() };
+    PlantNode::new(plant, config).unwrap()
+}
+
+fn controller_node(algorithm: AlgorithmId, duration_s: f64) -> ControllerNode {
+    let config = ControllerNodeConfig { duration_s: Some(duration_s), ..ControllerNodeConfig::default() };
+    ControllerNode::new(
+        algorithm,
+        &ControllerConfig::default(),
+        &PlantParams::default(),
+        ReferenceSpec::default(),
+        config,
+        1,
+    )
+    .unwrap()
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
+    let bus = InProcessBus::new(1024);
+    let (mut plant_tx, mut ctrl_tx) = (bus.endpoint(), bus.endpoint());
+    let mut plant = plant_node(true);
+    let mut ctrl = Watched { node: controller_node(AlgorithmId::Proposed, 6.0), from_s: 2.0, max_error_m: 0.0 };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let plant_run = async {
+        run_node(&mut plant, &mut plant_tx, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    };
+    let ctrl_run = async {
+        let r = run_node(&mut ctrl, &mut ctrl_tx, std::future::pending()).await;
+        let _ = stop_tx.send(());
+        r
+    };
+    let (p, c) = tokio::join!(plant_run, ctrl_run);
+    let (p, c) = (p.unwrap(), c.unwrap());
+    assert_eq!(ctrl.node.stats().steps, 6000, "6 s of control time at 1 kHz");
+    // every command advanced one period, the final zero command too
+    assert_eq!(plant.stats().periods, 6001);
+    assert!(ctrl.max_error_m < 0.5e-3, "max |e| after 2 s = {:.3} mm", ctrl.max_error_m * 1e3);
+    assert_eq!(ctrl.node.stats().frames[FrameClass::Ok.index()], 6000);
+    assert!(c.reaction.count() >= 6000 && p.sent >= 6000);
+    // the last command is zero speed, so the plant's pump stands still
+    assert_eq!(plant.speed_rad_s(), 0.0);
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
+    let bus = InProcessBus::new(1024);
+    let faults = FaultConfig { drop: 0.01, duplicate: 0.02, corrupt: 0.02, seed: 3, ..FaultConfig::default() };
+    let mut plant_tx = FaultInjector::new(bus.endpoint(), faults);
+    let mut ctrl_tx = bus.endpoint();
+    let mut plant = plant_node(true);
+    let mut ctrl = Watched { node: controller_node(AlgorithmId::Bsmc, 3.0), from_s: 2.0, max_error_m: 0.0 };
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let plant_run = async {
+        run_node(&mut plant, &mut plant_tx, async {
+            let _ = stop_rx.await;
+        })
+        .await
+    };
+    let ctrl_run = async {
+        let r = run_node(&mut ctrl, &mut ctrl_tx, std::future::pending()).await;
+        let _ = stop_tx.send(());
+        r
+    };
+    let (p, c) = tokio::join!(plant_run, ctrl_run);
+    p.unwrap();
+    c.unwrap();
+    let frames = ctrl.node.stats().frames;
+    let counts = plant_tx.counts();
+    assert!(counts.dropped > 0 && counts.duplicated > 0 && counts.corrupted > 0, "{counts:?}");
+    assert!(frames[FrameClass::BadCrc.index()] > 0, "{frames:?}");
+    assert!(frames[FrameClass::RepeatedCounter.index()] > 0, "{frames:?}");
+    assert_eq!(ctrl.node.stats().steps, 3000, "the loop went on to the end");
+    assert!(ctrl.max_error_m < 1.0e-3, "max |e| after 2 s = {:.3} mm", ctrl.max_error_m * 1e3);
+}
+
+#[tokio::test(flavor = "current_thread", start_paused = true)]
+async fn a_silent_peer_trips_each_watchdog_within_three_periods() {
+    // controller alone in real time: its plant never answers
+    let bus = InProcessBus::new(64);
+    let mut fake_plant = bus.endpoint();
+    let mut ctrl_tx = bus.endpoint();
+    let mut ctrl = controller_node(AlgorithmId::Pid, 10.0);
+    let sensors = {
+        let mut tx = ehps_protocol::E2eSender::new(ehps_protocol::CanIds::default());
+        tx.encode(&ehps_protocol::Message::Sensors(ehps_protocol::Sensors { x_m: 0.25, p1_pa: 1e5, p2_pa: 2e5 }))
+            .unwrap()
+    };
+    let watch = async {
+        use ehps_bus::Transport;
+        fake_plant.send(&sensors).await.unwrap();
+        // the command, then silence; collect what the controller sends for 10 ms
+        let mut seen = Vec::new();
+        let until = tokio::time::Instant::now() + std::time::Duration::from_millis(10);
+        while let Ok(Ok(f)) = tokio::time::timeout_at(until, fake_plant.recv()).await {
+            seen.push((tokio::time::Instant::now(), f));
+        }
+        seen
+    };
+    let started = tokio::time::Instant::now();
+    let (seen, _) = tokio::join!(
+        watch,
+        run_node(&mut ctrl, &mut ctrl_tx, tokio::time::sleep(std::time::Duration::from_millis(12)))
+    );
+    let zero = seen
+        .iter()
+        .find(|(_, f)| {
+            matches!(ehps_protocol::decode(f, &ehps_protocol::CanIds::default()).map(|d| d.message),
+                Ok(ehps_protocol::Message::PumpCommand(c)) if !c.enable)
+        })
+        .expect("a zero command with Enable = 0");
+    let after = zero.0 - started;
+    assert!(after <= std::time::Duration::from_micros(3_100), "safe command after {after:?}");
+    assert_eq!(ctrl.state(), NodeState::SafeStop, "shutdown leaves the controller in safe stop");
+}
