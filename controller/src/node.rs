@@ -4,7 +4,8 @@
 //!
 //! Control time is the number of steps taken times the period, so `duration_s` means control
 //! time in lock-step and real time alike. Watchdog: no valid `Sensors` for `watchdog_periods`
-//! periods sends zero speed with `Enable` = 0 (once per period while it lasts) and reports
+//! periods (in lock-step, recognised by `Sync` frames, for `lockstep_timeout_s` of wall time)
+//! sends zero speed with `Enable` = 0 (once per period while it lasts) and reports
 //! `SENSORS_TIMEOUT` in `Status`; the next valid frame resumes the loop. Invalid frames are
 //! counted by class and dropped.
 
@@ -29,6 +30,9 @@ pub struct ControllerNodeConfig {
     pub rate_hz: f64,
     /// Periods without valid `Sensors` before the safe state.
     pub watchdog_periods: u32,
+    /// In lock-step runs (recognised by the plant's `Sync` frames) the periods have no wall-clock
+    /// length: the watchdog waits this long instead, s.
+    pub lockstep_timeout_s: f64,
     /// `Status` period, s.
     pub status_period_s: f64,
     /// `ControllerDiag*` period, s.
@@ -44,6 +48,7 @@ impl Default for ControllerNodeConfig {
         Self {
             rate_hz: 1000.0,
             watchdog_periods: 3,
+            lockstep_timeout_s: 0.25,
             status_period_s: 0.1,
             diag_period_s: 0.02,
             duration_s: None,
@@ -85,6 +90,7 @@ pub struct ControllerNode {
     diag_every: u64,
     last: Option<(AnyOutput, f64)>,
     finished: bool,
+    lockstep: bool,
     stats: ControllerStats,
 }
 
@@ -105,6 +111,7 @@ impl ControllerNode {
                 ("rate_hz", config.rate_hz),
                 ("status_period_s", config.status_period_s),
                 ("diag_period_s", config.diag_period_s),
+                ("lockstep_timeout_s", config.lockstep_timeout_s),
             ],
         )?;
         if config.watchdog_periods == 0 {
@@ -139,6 +146,7 @@ impl ControllerNode {
             diag_every: (config.diag_period_s / period_s).round().max(1.0) as u64,
             last: None,
             finished: false,
+            lockstep: false,
             stats: ControllerStats::default(),
             config,
         })
@@ -168,6 +176,14 @@ impl ControllerNode {
         // Commands are saturated and diagnostics clamped before encoding, so this cannot fail.
         if let Ok(frame) = self.tx.encode(&message) {
             out.push(frame);
+        }
+    }
+
+    fn watchdog_us(&self) -> u64 {
+        if self.lockstep {
+            (self.config.lockstep_timeout_s * 1e6).round() as u64
+        } else {
+            u64::from(self.config.watchdog_periods) * self.period_us
         }
     }
 
@@ -208,7 +224,7 @@ impl ControllerNode {
         self.push(Message::PumpCommand(PumpCommand { speed_rad_s: speed, enable: true }), out);
         self.stats.steps += 1;
         self.last_sensors_us = Some(now_us);
-        self.next_timeout_us = Some(now_us + u64::from(self.config.watchdog_periods) * self.period_us);
+        self.next_timeout_us = Some(now_us + self.watchdog_us());
         if self.stats.steps >= self.next_diag_step {
             self.next_diag_step = self.stats.steps + self.diag_every;
             self.send_diag(&output, reference.x_m, out);
@@ -228,9 +244,14 @@ impl Node for ControllerNode {
         if self.finished {
             return;
         }
-        // Only `Sensors` is for the controller; an unknown identifier is an invalid frame.
+        // Only `Sensors` is for the controller (and `Sync`, which says the run is in lock-step);
+        // an unknown identifier is an invalid frame.
         match self.config.ids.kind_of(frame.id()) {
             Some(MessageKind::Sensors) | None => {}
+            Some(MessageKind::Sync) => {
+                self.lockstep = true;
+                return;
+            }
             Some(_) => return,
         }
         let result = self.rx.check(frame);
@@ -254,6 +275,8 @@ impl Node for ControllerNode {
             if now_us >= deadline {
                 if self.state != NodeState::Fault {
                     self.stats.timeouts += 1;
+                    // a state change is reported at once, not at the next 10 Hz status
+                    self.next_status_us = 0;
                 }
                 self.state = NodeState::Fault;
                 self.faults |= fault::SENSORS_TIMEOUT;

@@ -93,6 +93,7 @@ pub struct PlantNode {
     next_status_us: u64,
     next_resend_us: u64,
     started: bool,
+    last_measurement: [Option<CanFrame>; 2],
     stats: PlantStats,
 }
 
@@ -139,6 +140,7 @@ impl PlantNode {
             next_status_us: 0,
             next_resend_us: 0,
             started: false,
+            last_measurement: [None; 2],
             stats: PlantStats::default(),
             config,
         })
@@ -192,12 +194,20 @@ impl PlantNode {
     }
 
     fn send_sensors(&mut self, out: &mut Vec<CanFrame>) {
+        let first = out.len();
         if self.config.lockstep {
             let step = self.stats.periods as u32;
             self.push(Message::Sync(Sync { step }), out);
         }
         let m = self.sensors.measure(&self.plant.state());
         self.push(Message::Sensors(m), out);
+        self.last_measurement = [out.get(first).copied(), out.get(first + 1).copied()];
+    }
+
+    /// The last measurement again, byte for byte: a receiver that got the first copy rejects this
+    /// one as a repeated counter, one that lost it takes it, and no period is stepped twice.
+    fn resend_sensors(&mut self, out: &mut Vec<CanFrame>) {
+        out.extend(self.last_measurement.iter().flatten().copied());
     }
 
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
@@ -216,6 +226,8 @@ impl PlantNode {
             self.state = NodeState::SafeStop;
             self.faults |= fault::COMMAND_TIMEOUT;
             self.stats.safe_stops += 1;
+            // a state change is reported at once, not at the next 10 Hz status
+            self.next_status_us = 0;
         }
     }
 
@@ -294,7 +306,7 @@ impl Node for PlantNode {
                     self.send_sensors(out);
                 } else {
                     // a lost frame must not deadlock the loop: say the same period again
-                    self.send_sensors(out);
+                    self.resend_sensors(out);
                 }
             }
         } else {
@@ -432,10 +444,13 @@ mod tests {
         let mut out = Vec::new();
         n.on_timer(0, &mut out);
         n.on_frame(10, &command(&mut tx, 100.0), &mut out);
+        let sent = *out.iter().rev().find(|f| f.id() == CanIds::default().sensors).unwrap();
         out.clear();
         let t0 = 10 + 50_000;
         n.on_timer(t0, &mut out);
         assert_eq!(sensors_in(&out), 1, "the same period again");
+        let again = out.iter().find(|f| f.id() == CanIds::default().sensors).unwrap();
+        assert_eq!(*again, sent, "byte for byte, so that a receiver that had it rejects the copy");
         assert_eq!(n.state(), NodeState::Running);
         n.on_timer(t0 + 50_000, &mut out);
         n.on_timer(t0 + 100_000, &mut out);
