@@ -64,6 +64,14 @@ async fn flush<T: Transport>(
     Ok(())
 }
 
+/// Tells the node once that the bus is in trouble.
+fn enter_trouble<N: Node>(in_trouble: &mut bool, node: &mut N) {
+    if !*in_trouble {
+        *in_trouble = true;
+        node.on_bus_trouble(false);
+    }
+}
+
 /// Runs `node` over `transport` until the node is finished, `stop` completes, or the bus closes.
 /// On the way out the node's last frames (a zero command, say) are sent.
 ///
@@ -123,19 +131,20 @@ pub async fn run_node<N: Node, T: Transport>(
                     }
                     node.on_frame(now_us(), &frame, &mut out);
                     let reacted = !out.is_empty();
-                    if let Err(e) = flush(transport, &mut out, &mut report).await {
-                        break Err(e);
-                    }
-                    if reacted {
-                        report.reaction.record(arrived.elapsed().as_nanos() as u64);
+                    match flush(transport, &mut out, &mut report).await {
+                        Ok(()) if reacted => report.reaction.record(arrived.elapsed().as_nanos() as u64),
+                        Ok(()) => {}
+                        Err(e) if e.is_transient() => {
+                            // the frames of this period are lost; the loop goes on
+                            enter_trouble(&mut in_trouble, node);
+                            tracing::warn!("{}: {e}", transport.interface());
+                        }
+                        Err(e) => break Err(e),
                     }
                 }
                 Err(e) if e.is_transient() => {
                     report.bus_errors += 1;
-                    if !in_trouble {
-                        in_trouble = true;
-                        node.on_bus_trouble(false);
-                    }
+                    enter_trouble(&mut in_trouble, node);
                     tracing::warn!("{}: {e}; recovering in {backoff:?}", transport.interface());
                     tokio::time::sleep(backoff).await;
                     backoff = (backoff * 2).min(BACKOFF_MAX);
@@ -147,12 +156,16 @@ pub async fn run_node<N: Node, T: Transport>(
             },
             () = timer => {
                 node.on_timer(now_us(), &mut out);
-                if let Err(e) = flush(transport, &mut out, &mut report).await {
-                    if e.is_transient() {
-                        tracing::warn!("{}: {e}", transport.interface());
-                    } else {
-                        break Err(e);
+                match flush(transport, &mut out, &mut report).await {
+                    Ok(()) => {}
+                    Err(e) if e.is_transient() => {
+                        enter_trouble(&mut in_trouble, node);
+                        tracing::warn!("{}: {e}; reopening", transport.interface());
+                        if let Err(e) = transport.recover().await {
+                            tracing::warn!("{}: {e}", transport.interface());
+                        }
                     }
+                    Err(e) => break Err(e),
                 }
             }
         }

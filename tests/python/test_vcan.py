@@ -113,3 +113,14 @@ def test_killing_the_controller_stops_the_pump_within_three_periods(db):
     assert 2.5 * PERIOD <= delay <= 3 * PERIOD + STALL_ALLOWANCE, "waits three periods, not fewer, not many more"
     # and it keeps measuring while the pump ramps down
     assert any(i == SENSORS and t > stops[0] for t, i, _ in rows)
+
+
+def test_the_nodes_recover_when_the_interface_goes_down_and_up_again():
+    assert out("bus-down-ctrl.rc").read_text().strip() == "0"
+    assert out("bus-down-plant.rc").read_text().strip() == "0"
+    c, text = counts("bus-down-ctrl.txt")
+    assert "steps=400" in text, f"4 s at 100 Hz despite half a second without a bus: {text}"
+    errors = int(re.search(r"bus_errors=(\d+)", text).group(1))
+    plant_text = out("bus-down-plant.txt").read_text()
+    plant_errors = int(re.search(r"bus_errors=(\d+)", plant_text).group(1))
+    assert errors + plant_errors > 0, "the outage was not noticed"

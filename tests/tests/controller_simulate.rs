@@ -125,3 +125,45 @@ fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
         assert_usage_error("controller", &args, needle);
     }
 }
+
+#[test]
+fn bundled_node_configurations_parse() {
+    // the files document every key: a typo there would mislead a user
+    for (bin, file) in [("plant-emulator", "config/plant-node.toml"), ("controller", "config/controller-node.toml")] {
+        let path = repo_root().join(file);
+        let mut args = vec!["run", "--bus", "nosuchcan9", "--node-config", path.to_str().unwrap()];
+        if bin == "controller" {
+            args.extend(["--algorithm", "pid"]);
+        }
+        let o = run(bin, &args);
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        // the configuration is accepted; only the missing interface stops the run
+        assert!(stderr.contains("nosuchcan9"), "{file}: {stderr}");
+        assert_eq!(o.status.code(), Some(2), "{stderr}");
+    }
+    let faults = repo_root().join("config/faults.toml");
+    let o =
+        run("controller", &["run", "--bus", "nosuchcan9", "--algorithm", "pid", "--faults", faults.to_str().unwrap()]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nosuchcan9"));
+}
+
+#[test]
+fn replay_decodes_a_candump_log_and_counts_by_class() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = write_file(
+        dir.path(),
+        "capture.log",
+        "(1700000000.000100) vcan0 101#3703093D6400CC00\n(1700000000.000200) vcan0 101#3703093D6400CC00\n\
+         (1700000000.000300) vcan0 555#01\n(1700000000.000400) vcan0 101#FF00\nnot a candump line\n",
+    );
+    let o = run("controller", &["replay", &log, "--print"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let summary = stdout.lines().last().unwrap();
+    assert_eq!(
+        summary,
+        "frames=4 malformed_lines=1 ok=1 lost_frames=0 wrong_length=1 bad_crc=0 repeated_counter=1 out_of_range=0 unknown_id=1"
+    );
+    assert!(stdout.contains("\"x_m\":0.25"), "{stdout}");
+    assert_usage_error("controller", &["replay".into(), "/no/such.log".into()], "cannot read");
+}

@@ -3,42 +3,27 @@
 //! wire, and the watchdogs.
 #![allow(clippy::unwrap_used)]
 
+use std::cell::Cell;
+
 use ehps_bus::{run_node, FaultConfig, FaultInjector, InProcessBus};
 use ehps_control::node::{ControllerNode, ControllerNodeConfig};
 use ehps_control::scenario::ReferenceSpec;
 use ehps_control::{ControllerConfig, Internals};
+use ehps_integration_tests::Observed;
 use ehps_plant::node::{PlantNode, PlantNodeConfig};
 use ehps_plant::{Model, Plant, PlantParams, SensorConfig};
-use ehps_protocol::{AlgorithmId, CanFrame, FrameClass, Node, NodeState};
+use ehps_protocol::{AlgorithmId, FrameClass, NodeState};
 
-/// Watches the controller: the largest |x_d − x_measured| from `from_s` on.
-struct Watched {
-    node: ControllerNode,
-    from_s: f64,
-    max_error_m: f64,
-}
-
-impl Node for Watched {
-    fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
-        let before = self.node.stats().steps;
-        self.node.on_frame(now_us, frame, out);
-        if self.node.stats().steps > before && self.node.control_time_s() > self.from_s {
-            if let Some((o, _)) = self.node.last_output() {
-                self.max_error_m = self.max_error_m.max(o.error_m().abs());
+/// Tracks the largest |x_d − x_measured| after 2 s of control time.
+fn watch_error(max: &Cell<f64>) -> impl FnMut(&ControllerNode) + '_ {
+    let mut steps = 0;
+    move |node| {
+        if node.stats().steps > steps && node.control_time_s() > 2.0 {
+            if let Some((o, _)) = node.last_output() {
+                max.set(max.get().max(o.error_m().abs()));
             }
         }
-    }
-    fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
-        self.node.on_timer(now_us, out)
-    }
-    fn next_deadline_us(&self) -> Option<u64> {
-        self.node.next_deadline_us()
-    }
-    fn finished(&self) -> bool {
-        self.node.finished()
-    }
-    fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
-        self.node.on_shutdown(now_us, out)
+        steps = node.stats().steps;
     }
 }
 
@@ -66,7 +51,9 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     let bus = InProcessBus::new(1024);
     let (mut plant_tx, mut ctrl_tx) = (bus.endpoint(), bus.endpoint());
     let mut plant = plant_node(true);
-    let mut ctrl = Watched { node: controller_node(AlgorithmId::Proposed, 6.0), from_s: 2.0, max_error_m: 0.0 };
+    let max_error_m = Cell::new(0.0f64);
+    let mut ctrl =
+        Observed { node: controller_node(AlgorithmId::Proposed, 6.0), after_frame: watch_error(&max_error_m) };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let plant_run = async {
         run_node(&mut plant, &mut plant_tx, async {
@@ -84,7 +71,8 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     assert_eq!(ctrl.node.stats().steps, 6000, "6 s of control time at 1 kHz");
     // every command advanced one period, the final zero command too
     assert_eq!(plant.stats().periods, 6001);
-    assert!(ctrl.max_error_m < 0.5e-3, "max |e| after 2 s = {:.3} mm", ctrl.max_error_m * 1e3);
+    let max_error_m = max_error_m.get();
+    assert!(max_error_m < 0.5e-3, "max |e| after 2 s = {:.3} mm", max_error_m * 1e3);
     assert_eq!(ctrl.node.stats().frames[FrameClass::Ok.index()], 6000);
     assert!(c.reaction.count() >= 6000 && p.sent >= 6000);
     // the last command is zero speed, so the plant's pump stands still
@@ -98,7 +86,8 @@ async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
     let mut plant_tx = FaultInjector::new(bus.endpoint(), faults);
     let mut ctrl_tx = bus.endpoint();
     let mut plant = plant_node(true);
-    let mut ctrl = Watched { node: controller_node(AlgorithmId::Bsmc, 3.0), from_s: 2.0, max_error_m: 0.0 };
+    let max_error_m = Cell::new(0.0f64);
+    let mut ctrl = Observed { node: controller_node(AlgorithmId::Bsmc, 3.0), after_frame: watch_error(&max_error_m) };
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let plant_run = async {
         run_node(&mut plant, &mut plant_tx, async {
@@ -120,7 +109,8 @@ async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
     assert!(frames[FrameClass::BadCrc.index()] > 0, "{frames:?}");
     assert!(frames[FrameClass::RepeatedCounter.index()] > 0, "{frames:?}");
     assert_eq!(ctrl.node.stats().steps, 3000, "the loop went on to the end");
-    assert!(ctrl.max_error_m < 1.0e-3, "max |e| after 2 s = {:.3} mm", ctrl.max_error_m * 1e3);
+    let max_error_m = max_error_m.get();
+    assert!(max_error_m < 1.0e-3, "max |e| after 2 s = {:.3} mm", max_error_m * 1e3);
 }
 
 #[tokio::test(flavor = "current_thread", start_paused = true)]

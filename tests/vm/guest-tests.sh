@@ -82,4 +82,18 @@ wait $P
 echo $? > "$OUT/kill-ctrl-plant.rc"
 sleep 0.3
 kill $DUMP
+step "the interface goes down and up again: both nodes recover (real time, 100 Hz)"
+"$PLANT" run --bus vcan0 --rate 100 > "$OUT/bus-down-plant.txt" 2>&1 &
+P=$!
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 > "$OUT/bus-down-ctrl.txt" 2>&1 &
+C=$!
+sleep 1.5
+ip link set vcan0 down
+sleep 0.5
+ip link set vcan0 up
+wait $C
+echo $? > "$OUT/bus-down-ctrl.rc"
+kill -TERM $P
+wait $P
+echo $? > "$OUT/bus-down-plant.rc"
 step done

@@ -111,7 +111,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
 #[derive(Debug, clap::Args)]
 pub struct ReplayArgs {
     /// A candump log (`candump -L` format, as `--record` writes).
-    log: PathBuf,
+    #[arg(value_name = "FILE.log")]
+    capture: PathBuf,
     /// CAN identifiers (TOML, as the [ids] table of a node configuration).
     #[arg(long, value_name = "IDS.toml")]
     ids: Option<PathBuf>,
@@ -127,7 +128,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         Some(p) => toml::from_str(&read_input(p, "CAN ids")?).map_err(|e| usage(format!("{}: {e}", p.display())))?,
     };
     ids.validate().map_err(usage)?;
-    let text = read_input(&args.log, "log")?;
+    let text = read_input(&args.capture, "log")?;
     let mut rx = E2eReceiver::new(ids);
     let mut counts = [0u64; FrameClass::COUNT];
     let mut malformed = 0u64;
@@ -136,7 +137,7 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
             Ok(e) => e,
             Err(e) => {
                 malformed += 1;
-                tracing::warn!("{} line {}: {e}", args.log.display(), i + 1);
+                tracing::warn!("{} line {}: {e}", args.capture.display(), i + 1);
                 continue;
             }
         };
