@@ -15,6 +15,7 @@
 pub mod cli;
 mod error;
 mod fault;
+mod hires;
 mod inproc;
 mod latency;
 mod record;
@@ -23,6 +24,7 @@ mod socketcan_transport;
 
 pub use error::BusError;
 pub use fault::{FaultConfig, FaultCounts, FaultInjector};
+pub use hires::HiResTimer;
 pub use inproc::{InProcessBus, InProcessEndpoint};
 pub use latency::LatencyHistogram;
 pub use record::Recorder;

@@ -64,6 +64,18 @@ async fn flush<T: Transport>(
     Ok(())
 }
 
+/// Whether tokio's clock is paused (tests with `start_paused`): then the runner sleeps on tokio's
+/// timer, which the test advances.
+fn tokio_clock_paused() -> bool {
+    let std_before = std::time::Instant::now();
+    let tokio_before = Instant::now();
+    // a paused clock does not move by itself
+    std::thread::sleep(Duration::from_micros(200));
+    let moved = Instant::now() - tokio_before;
+    let real = std_before.elapsed();
+    moved < real / 2
+}
+
 /// Tells the node once that the bus is in trouble.
 fn enter_trouble<N: Node>(in_trouble: &mut bool, node: &mut N) {
     if !*in_trouble {
@@ -89,16 +101,23 @@ pub async fn run_node<N: Node, T: Transport>(
     let mut report = RunReport::default();
     let mut backoff = BACKOFF_MIN;
     let mut in_trouble = false;
+    // Real time (tokio's clock not paused): the OS-resolution timer; tests on a paused clock keep
+    // tokio's, which they can advance.
+    let hires = (!tokio_clock_paused()).then(crate::HiResTimer::new);
     tokio::pin!(stop);
     let result = loop {
         if node.finished() {
             break Ok(());
         }
         let deadline = node.next_deadline_us().map(|us| start + Duration::from_micros(us));
+        if let Some(h) = &hires {
+            h.set(deadline.map(|d| d.into_std()));
+        }
         let timer = async {
-            match deadline {
-                Some(d) => tokio::time::sleep_until(d).await,
-                None => std::future::pending().await,
+            match (deadline, &hires) {
+                (Some(_), Some(h)) => h.fired().await,
+                (Some(d), None) => tokio::time::sleep_until(d).await,
+                (None, _) => std::future::pending().await,
             }
         };
         tokio::select! {

@@ -1,9 +1,12 @@
 //! Command-line plumbing shared by the ehps-hil binaries (`plant-emulator`, `controller`,
 //! `gateway`): the arguments every binary flattens in, logging through `tracing` (filtered by
-//! `RUST_LOG`), exit codes, and progress bars that appear only on a terminal.
+//! `RUST_LOG`), exit codes, progress bars that appear only on a terminal, and the tracking and
+//! error figures ([`plot`]).
 //!
 //! What it does not do: parse any binary's own arguments or know about the plant, the protocol or
 //! the algorithms.
+
+pub mod plot;
 
 use std::io::IsTerminal;
 use std::process::ExitCode;

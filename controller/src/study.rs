@@ -51,8 +51,9 @@ pub struct Metrics {
     pub steps: u64,
 }
 
-#[derive(Default)]
-struct Accumulator {
+/// Accumulates the tracking figures step by step (the study's, and the demo's over the bus).
+#[derive(Debug, Default, Clone)]
+pub struct MetricsAccumulator {
     sum_e2: f64,
     sum_u2: f64,
     max_e: f64,
@@ -62,8 +63,9 @@ struct Accumulator {
     n: u64,
 }
 
-impl Accumulator {
-    fn add(&mut self, t: f64, e: f64, u: f64, dt: f64) {
+impl MetricsAccumulator {
+    /// Adds one control step at time `t` with error `e` (x_d − x) and command `u` held for `dt`.
+    pub fn add(&mut self, t: f64, e: f64, u: f64, dt: f64) {
         self.sum_e2 += e * e;
         self.sum_u2 += u * u;
         self.max_e = self.max_e.max(e.abs());
@@ -75,7 +77,8 @@ impl Accumulator {
         self.n += 1;
     }
 
-    fn finish(&self) -> Metrics {
+    /// The figures so far.
+    pub fn finish(&self) -> Metrics {
         let n = self.n.max(1) as f64;
         Metrics {
             rms_error_m: (self.sum_e2 / n).sqrt(),
@@ -132,7 +135,7 @@ pub fn run(
     let mut sensors = SensorModel::new(scenario.sensors.clone()).map_err(|e| ControlError::Scenario(e.to_string()))?;
     let mut controller = AnyController::new(algorithm, &setup.controllers, &setup.nominal, scenario.seed)?;
     let f_ext_plant = setup.plant.f_ext_n;
-    let mut acc = Accumulator::default();
+    let mut acc = MetricsAccumulator::default();
     let report_every = (steps / 100).max(1);
     for k in 0..steps {
         let t = k as f64 * dt;

@@ -1,3 +1,18 @@
-//! The telemetry gateway of ehps-hil (to come): reads the CAN bus and republishes it over Zenoh.
+//! The telemetry gateway of ehps-hil: it listens to the CAN bus and republishes it over Eclipse
+//! Zenoh under `ehps/<rig>/` (`sensors`, `command`, `controller`, `status/<node>`, `bus`, `raw`,
+//! and the liveliness token `alive/gateway`), as JSON with units in the field names.
 //!
-//! Nothing is implemented yet; this crate exists so that the workspace has its final shape.
+//! What it does: translate frames ([`telemetry`], sans IO), build a Zenoh configuration that is
+//! secure by default ([`zconfig`]), and run the bus-to-Zenoh loop with a bounded, dropping queue
+//! so that Zenoh never slows the bus ([`gateway`]).
+//!
+//! What it does not do: send anything on the bus. Telemetry is read-only; nothing received over
+//! Zenoh reaches the bus.
+
+mod error;
+pub mod gateway;
+pub mod telemetry;
+pub mod zconfig;
+
+pub use error::GatewayError;
+pub use gateway::{run_gateway, GatewayConfig, GatewayCounters};

@@ -4,7 +4,6 @@
 //! the decoder.
 
 mod bus;
-mod plot;
 mod simulate;
 
 use std::process::ExitCode;

@@ -14,7 +14,7 @@ use ehps_plant::PlantParams;
 use ehps_protocol::AlgorithmId;
 use serde::Serialize;
 
-use crate::plot::{figures, Series};
+use ehps_cli::plot::{figures, Series};
 
 /// Which algorithms to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

@@ -1,0 +1,217 @@
+//! A real Zenoh subscriber (peer mode, 127.0.0.1, scouting off) against the gateway fed with a
+//! scripted sequence of frames on the in-process bus; a full queue; a gateway restart under a
+//! running loop.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use ehps_bus::{InProcessBus, Transport};
+use ehps_gateway::telemetry::TelemetryConfig;
+use ehps_gateway::zconfig::loopback;
+use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
+use ehps_protocol::*;
+
+fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port())
+}
+
+fn config(rig: &str, queue_capacity: usize) -> GatewayConfig {
+    GatewayConfig {
+        rig: rig.into(),
+        telemetry: TelemetryConfig {
+            ids: CanIds::default(),
+            bitrate: 1e6,
+            max_rate_hz: None,
+            interface: "inproc".into(),
+        },
+        queue_capacity,
+    }
+}
+
+async fn connected(sub: &zenoh::Session, rig: &str) {
+    for _ in 0..100 {
+        let replies = sub.liveliness().get(format!("ehps/{rig}/alive/gateway")).await.unwrap();
+        if replies.recv_async().await.is_ok() {
+            return;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    panic!("the gateway's liveliness token never showed up");
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subscriber_receives_every_key_with_correct_values() {
+    let endpoint = free_endpoint();
+    let gw = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
+    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap()).await.unwrap();
+    let sub = sub_session.declare_subscriber("ehps/t1/**").await.unwrap();
+    let bus = InProcessBus::new(1024);
+    let gw_bus = bus.endpoint();
+    let mut script = bus.endpoint();
+    let stop = Arc::new(tokio::sync::Notify::new());
+    let counters = Arc::new(GatewayCounters::default());
+    let task = {
+        let (stop, counters) = (stop.clone(), counters.clone());
+        tokio::spawn(async move { run_gateway(gw_bus, &gw, config("t1", 1024), counters, stop.notified()).await })
+    };
+    connected(&sub_session, "t1").await;
+    let mut tx = E2eSender::new(CanIds::default());
+    let messages = [
+        Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1.0e5, p2_pa: 2.5e5 }),
+        Message::PumpCommand(PumpCommand { speed_rad_s: -12.5, enable: true }),
+        Message::OuterGains(GainPair { k: 50.0, eta: 0.05 }),
+        Message::InnerGains(GainPair { k: 75.0, eta: 0.001 }),
+        Message::ControllerDiag(ControllerDiag {
+            algorithm: AlgorithmId::Proposed,
+            x_ref_m: 0.3,
+            error_m: -0.0012,
+            sliding_surface_m_s: 0.01,
+        }),
+        Message::Status(Status { node: NodeId::Plant, state: NodeState::SafeStop, fault_code: 2 }),
+        Message::Status(Status { node: NodeId::Controller, state: NodeState::Running, fault_code: 0 }),
+    ];
+    for m in &messages {
+        script.send(&tx.encode(m).unwrap()).await.unwrap();
+    }
+    script.send(&CanFrame::new(0x101, &[0xFF; 8]).unwrap()).await.unwrap(); // bad CRC
+    let mut seen: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while tokio::time::Instant::now() < deadline && !seen.contains_key("ehps/t1/bus") {
+        if let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(200), sub.recv_async()).await {
+            let key = sample.key_expr().as_str().to_string();
+            let text = sample.payload().try_to_string().unwrap().into_owned();
+            if key.ends_with("/raw") {
+                assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::TEXT_PLAIN);
+                seen.entry(key).or_default().push(serde_json::Value::String(text));
+            } else {
+                assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON, "{key}");
+                seen.entry(key).or_default().push(serde_json::from_str(&text).unwrap());
+            }
+        }
+    }
+    stop.notify_one();
+    task.await.unwrap().unwrap();
+    let one = |k: &str| {
+        seen.get(&format!("ehps/t1/{k}")).and_then(|v| v.first()).cloned().unwrap_or_else(|| panic!("no {k}: {seen:?}"))
+    };
+    let s = one("sensors");
+    assert_eq!(
+        (s["x_m"].as_f64(), s["p1_pa"].as_f64(), s["p2_pa"].as_f64(), s["counter"].as_u64()),
+        (Some(0.25), Some(1.0e5), Some(2.5e5), Some(0))
+    );
+    assert!(s["t_s"].as_f64().unwrap() > 1.7e9);
+    let c = one("command");
+    assert_eq!((c["speed_rad_s"].as_f64(), c["enable"].as_bool()), (Some(-12.5), Some(true)));
+    let d = one("controller");
+    assert_eq!(d["algorithm"], "proposed");
+    assert!(
+        (d["error_m"].as_f64().unwrap() + 0.0012).abs() < 1e-6 && (d["x_ref_m"].as_f64().unwrap() - 0.3).abs() < 1e-5
+    );
+    assert_eq!(d["outer_gains"]["k"].as_f64(), Some(50.0));
+    assert_eq!(d["inner_gains"]["k"].as_f64(), Some(75.0));
+    let p = one("status/plant");
+    assert_eq!((p["state"].as_str(), p["faults"][0].as_str()), (Some("safe_stop"), Some("command_timeout")));
+    assert_eq!(one("status/controller")["state"], "running");
+    assert_eq!(seen["ehps/t1/raw"].len(), 8, "every frame as candump text, the bad one too");
+    let b = one("bus");
+    assert_eq!(b["frames_by_class"]["bad_crc"], 1);
+    assert!(b["frames_per_s"]["0x101"].as_f64().unwrap() > 0.0);
+    assert_eq!(counters.frames.load(Ordering::Relaxed), 8);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_queue_drops_and_counts_and_never_blocks_the_reader() {
+    let gw = zenoh::open(loopback(&[], &[]).unwrap()).await.unwrap();
+    let bus = InProcessBus::new(1 << 16);
+    let gw_bus = bus.endpoint();
+    let mut script = bus.endpoint();
+    let stop = Arc::new(tokio::sync::Notify::new());
+    let counters = Arc::new(GatewayCounters::default());
+    let task = {
+        let (stop, counters) = (stop.clone(), counters.clone());
+        tokio::spawn(async move { run_gateway(gw_bus, &gw, config("t2", 1), counters, stop.notified()).await })
+    };
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut tx = E2eSender::new(CanIds::default());
+    for _ in 0..20_000 {
+        let f = tx.encode(&Message::Sensors(Sensors { x_m: 0.1, p1_pa: 1e5, p2_pa: 1e5 })).unwrap();
+        script.send(&f).await.unwrap();
+    }
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while counters.frames.load(Ordering::Relaxed) < 20_000 && tokio::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    stop.notify_one();
+    task.await.unwrap().unwrap();
+    assert_eq!(counters.frames.load(Ordering::Relaxed), 20_000, "the reader kept up");
+    assert!(counters.queue_drops.load(Ordering::Relaxed) > 0, "a queue of one must overflow");
+    let sent = 2 * 20_000; // raw + sensors per frame
+    assert_eq!(counters.published.load(Ordering::Relaxed) + counters.queue_drops.load(Ordering::Relaxed), sent);
+}
+
+/// The loop runs on its own thread (as in its own processes); the gateway starts, stops and starts
+/// again beside it. Both watchdogs are given 100 periods: this 2-vCPU virtual machine
+/// stalls for up to tens of milliseconds now and then even with no gateway at all (plain 1 ms
+/// sleeps overshoot by up to 11 ms here), which is not what the test is about; a gateway that
+/// held up the bus while it started or stopped would cost more.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn restarting_the_gateway_leaves_the_loop_undisturbed() {
+    use ehps_control::node::{ControllerNode, ControllerNodeConfig};
+    use ehps_plant::node::{PlantNode, PlantNodeConfig};
+    let bus = InProcessBus::new(4096);
+    let (mut p_bus, mut c_bus) = (bus.endpoint(), bus.endpoint());
+    let loop_thread = std::thread::spawn(move || {
+        let plant = ehps_plant::Plant::new(ehps_plant::Model::new(ehps_plant::PlantParams::default()).unwrap());
+        let mut plant =
+            PlantNode::new(plant, PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() }).unwrap();
+        let node_config =
+            ControllerNodeConfig { duration_s: Some(3.0), watchdog_periods: 100, ..ControllerNodeConfig::default() };
+        let mut ctrl = ControllerNode::new(
+            AlgorithmId::Pid,
+            &ehps_control::ControllerConfig::default(),
+            &ehps_plant::PlantParams::default(),
+            ehps_control::scenario::ReferenceSpec::default(),
+            node_config,
+            1,
+        )
+        .unwrap();
+        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+        rt.block_on(async {
+            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+            let plant_run = ehps_bus::run_node(&mut plant, &mut p_bus, async {
+                let _ = stop_rx.await;
+            });
+            let ctrl_run = async {
+                let r = ehps_bus::run_node(&mut ctrl, &mut c_bus, std::future::pending()).await;
+                let _ = stop_tx.send(());
+                r
+            };
+            let (p, c) = tokio::join!(plant_run, ctrl_run);
+            p.unwrap();
+            c.unwrap();
+        });
+        (*ctrl.stats(), *plant.stats())
+    });
+    let session = zenoh::open(loopback(&[], &[]).unwrap()).await.unwrap();
+    for cycle in 0..2 {
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let stop = Arc::new(tokio::sync::Notify::new());
+        let counters = Arc::new(GatewayCounters::default());
+        let run = run_gateway(bus.endpoint(), &session, config("t3", 1024), counters.clone(), stop.notified());
+        let stopper = async {
+            tokio::time::sleep(Duration::from_millis(700)).await;
+            stop.notify_one();
+        };
+        let (r, ()) = tokio::join!(run, stopper);
+        r.unwrap();
+        assert!(counters.frames.load(Ordering::Relaxed) > 100, "cycle {cycle} saw the bus");
+    }
+    let (ctrl, plant) = loop_thread.join().unwrap();
+    assert_eq!(ctrl.steps, 3000);
+    assert_eq!(ctrl.timeouts, 0, "no Sensors frame was late by 100 periods");
+    assert_eq!(plant.safe_stops, 0, "no command was late by 100 periods");
+}
