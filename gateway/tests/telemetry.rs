@@ -154,12 +154,12 @@ async fn a_full_queue_drops_and_counts_and_never_blocks_the_reader() {
 }
 
 /// The loop runs on its own thread (as in its own processes); the gateway starts, stops and starts
-/// again beside it. Both watchdogs are given 100 periods: this 2-vCPU virtual machine
+/// again beside it, with a subscriber connected that never reads. Both watchdogs are given 100 periods: this 2-vCPU virtual machine
 /// stalls for up to tens of milliseconds now and then even with no gateway at all (plain 1 ms
 /// sleeps overshoot by up to 11 ms here), which is not what the test is about; a gateway that
 /// held up the bus while it started or stopped would cost more.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn restarting_the_gateway_leaves_the_loop_undisturbed() {
+async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undisturbed() {
     use ehps_control::node::{ControllerNode, ControllerNodeConfig};
     use ehps_plant::node::{PlantNode, PlantNodeConfig};
     let bus = InProcessBus::new(4096);
@@ -196,7 +196,12 @@ async fn restarting_the_gateway_leaves_the_loop_undisturbed() {
         });
         (*ctrl.stats(), *plant.stats())
     });
-    let session = zenoh::open(loopback(&[], &[]).unwrap()).await.unwrap();
+    let endpoint = free_endpoint();
+    let session = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
+    // a subscriber that never reads: its channel holds one sample and stays full
+    let stalled_session = zenoh::open(loopback(&[], &[endpoint]).unwrap()).await.unwrap();
+    let _stalled =
+        stalled_session.declare_subscriber("ehps/t3/**").with(zenoh::handlers::FifoChannel::new(1)).await.unwrap();
     for cycle in 0..2 {
         tokio::time::sleep(Duration::from_millis(500)).await;
         let stop = Arc::new(tokio::sync::Notify::new());

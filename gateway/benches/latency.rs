@@ -1,0 +1,221 @@
+//! Bus frame to Zenoh sample: a probe puts `Sensors` frames on the in-process bus at a set rate,
+//! the gateway republishes them, and a Zenoh subscriber in the same process (peer, 127.0.0.1,
+//! scouting off) times each sample against its frame. p50 and p99 at 1 kHz and 10 kHz; a sweep of
+//! republish rates with what was delivered; and beside them, in the same run, bare Zenoh publisher
+//! to subscriber with the same payloads, the floor.
+//!
+//!     cargo bench -p ehps-gateway --bench latency
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use ehps_bus::{HiResTimer, InProcessBus, LatencyHistogram, Transport};
+use ehps_gateway::telemetry::TelemetryConfig;
+use ehps_gateway::zconfig::loopback;
+use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
+use ehps_protocol::{CanIds, E2eSender, Message, Sensors};
+
+fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap_or_else(|e| panic!("{e}"));
+    format!("tcp/127.0.0.1:{}", l.local_addr().unwrap_or_else(|e| panic!("{e}")).port())
+}
+
+fn missing(probe: &Probe) -> String {
+    let r = probe.received.lock().map(|r| r.clone()).unwrap_or_default();
+    let gaps: Vec<usize> = r.iter().enumerate().filter(|(_, ok)| !**ok).map(|(i, _)| i).collect();
+    match (gaps.first(), gaps.last()) {
+        (Some(a), Some(b)) => format!("missing {} (first {a}, last {b})", gaps.len()),
+        _ => "none missing".into(),
+    }
+}
+
+fn report(what: &str, h: &LatencyHistogram, sent: u64) {
+    let q = |p| h.quantile_us(p).unwrap_or(f64::NAN);
+    println!(
+        "{what:<44} sent {sent:>6} received {:>6}  p50 {:>6.0} µs  p99 {:>6.0} µs  max {:>8.1} µs",
+        h.count(),
+        q(0.5),
+        q(0.99),
+        h.max_ns() as f64 / 1000.0
+    );
+}
+
+/// Sequence number carried in the position (µm steps, wrapping below 0.5 m).
+fn position_of(seq: u64) -> f64 {
+    (seq % 500_000) as f64 * 1e-6
+}
+
+fn seq_of(x_m: f64, sent: u64) -> Option<u64> {
+    let base = (x_m / 1e-6).round() as u64;
+    // the newest sequence number with this position
+    (0..=sent / 500_000).rev().map(|k| base + k * 500_000).find(|s| *s < sent.max(1))
+}
+
+struct Probe {
+    received: Mutex<Vec<bool>>,
+    sent_at: Mutex<Vec<Option<Instant>>>,
+    latency: Mutex<LatencyHistogram>,
+    sent: AtomicU64,
+}
+
+async fn subscribe(session: &zenoh::Session, key: &str, probe: Arc<Probe>) -> zenoh::pubsub::Subscriber<()> {
+    session
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            let now = Instant::now();
+            let text = sample.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
+            let Some(x) = serde_json::from_str::<serde_json::Value>(&text).ok().and_then(|v| v["x_m"].as_f64()) else {
+                return;
+            };
+            let sent = probe.sent.load(Ordering::Acquire);
+            if let Some(seq) = seq_of(x, sent) {
+                let at = probe.sent_at.lock().ok().and_then(|v| v.get(seq as usize).copied().flatten());
+                if let (Some(at), Ok(mut h)) = (at, probe.latency.lock()) {
+                    h.record((now - at).as_nanos() as u64);
+                }
+                if let Ok(mut r) = probe.received.lock() {
+                    if let Some(slot) = r.get_mut(seq as usize) {
+                        *slot = true;
+                    }
+                }
+            }
+        })
+        .await
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// Sends `n` frames at `rate_hz` through `send`, paced by the OS-resolution timer.
+async fn pace(rate_hz: f64, n: u64, probe: &Probe, mut send: impl AsyncFnMut(u64)) {
+    let timer = HiResTimer::new();
+    let start = Instant::now();
+    for seq in 0..n {
+        let due = start + Duration::from_secs_f64(seq as f64 / rate_hz);
+        if due > Instant::now() {
+            timer.set(Some(due));
+            timer.fired().await;
+        }
+        if let Ok(mut v) = probe.sent_at.lock() {
+            v[seq as usize] = Some(Instant::now());
+        }
+        probe.sent.store(seq + 1, Ordering::Release);
+        send(seq).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+}
+
+fn new_probe(n: u64) -> Arc<Probe> {
+    Arc::new(Probe {
+        received: Mutex::new(vec![false; n as usize]),
+        sent_at: Mutex::new(vec![None; n as usize]),
+        latency: Mutex::new(LatencyHistogram::default()),
+        sent: AtomicU64::new(0),
+    })
+}
+
+async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
+    let endpoint = free_endpoint();
+    let gw_session = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}")))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap_or_else(|e| panic!("{e}")))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let probe = new_probe(n);
+    let _sub = subscribe(&sub_session, "ehps/bench/sensors", probe.clone()).await;
+    let bus = InProcessBus::new(1 << 16);
+    let gw_bus = bus.endpoint();
+    let mut wire = bus.endpoint();
+    let stop = Arc::new(tokio::sync::Notify::new());
+    let counters = Arc::new(GatewayCounters::default());
+    let config = GatewayConfig {
+        rig: "bench".into(),
+        telemetry: TelemetryConfig {
+            ids: CanIds::default(),
+            bitrate: 1e6,
+            max_rate_hz: None,
+            interface: "inproc".into(),
+        },
+        queue_capacity: 4096,
+    };
+    let gateway = {
+        let (stop, counters) = (stop.clone(), counters.clone());
+        tokio::spawn(async move { run_gateway(gw_bus, &gw_session, config, counters, stop.notified()).await })
+    };
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let mut tx = E2eSender::new(CanIds::default());
+    pace(rate_hz, n, &probe, async |seq| {
+        let f = tx
+            .encode(&Message::Sensors(Sensors { x_m: position_of(seq), p1_pa: 30e5, p2_pa: 55e5 }))
+            .unwrap_or_else(|e| panic!("{e}"));
+        wire.send(&f).await.unwrap_or_else(|e| panic!("{e}"));
+    })
+    .await;
+    stop.notify_one();
+    let _ = gateway.await;
+    eprintln!("  gateway {rate_hz}: {}", missing(&probe));
+    let h = probe.latency.lock().map(|h| h.clone()).unwrap_or_default();
+    (h, counters.queue_drops.load(Ordering::Relaxed))
+}
+
+async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
+    let endpoint = free_endpoint();
+    let pub_session = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}")))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap_or_else(|e| panic!("{e}")))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    let probe = new_probe(n);
+    let _sub = subscribe(&sub_session, "ehps/floor/sensors", probe.clone()).await;
+    let publisher = pub_session
+        .declare_publisher("ehps/floor/sensors")
+        .congestion_control(zenoh::qos::CongestionControl::Drop)
+        .express(true)
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    pace(rate_hz, n, &probe, async |seq| {
+        let payload = serde_json::json!({ "t_s": 0.0, "counter": seq % 15, "x_m": position_of(seq), "p1_pa": 30e5, "p2_pa": 55e5, "lost_frames": 0 }).to_string();
+        let _ = publisher.put(payload).await;
+    })
+    .await;
+    eprintln!("  bare {rate_hz}: {}", missing(&probe));
+    probe.latency.lock().map(|h| h.clone()).unwrap_or_default()
+}
+
+fn main() {
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    rt.block_on(async {
+        println!("bus frame -> gateway -> Zenoh sample (in-process bus, 127.0.0.1), and bare Zenoh as the floor");
+        for (rate, n) in [(1_000.0, 10_000u64), (10_000.0, 20_000)] {
+            let (h, drops) = through_gateway(rate, n).await;
+            report(&format!("gateway at {rate} frames/s (queue drops {drops})"), &h, n);
+            let floor = bare_zenoh(rate, n).await;
+            report(&format!("bare zenoh at {rate} samples/s"), &floor, n);
+        }
+        println!("republish rate sweep, 1 s at each rate (losses are Zenoh's Drop policy unless the queue dropped):");
+        let mut best = None;
+        for rate in [2_000.0, 5_000.0, 20_000.0, 50_000.0] {
+            let n = rate as u64;
+            let (h, drops) = through_gateway(rate, n).await;
+            let delivered = h.count() as f64 / n as f64;
+            println!(
+                "  {rate:>8} frames/s: {:>7} of {n} delivered ({:.2} %), gateway queue drops {drops}",
+                h.count(),
+                delivered * 100.0
+            );
+            if h.count() == n && drops == 0 {
+                best = Some(rate);
+            }
+        }
+        match best {
+            Some(r) => println!("highest rate without loss: {r} frames/s"),
+            None => println!("no rate of the sweep was without loss"),
+        }
+    });
+}
