@@ -2,7 +2,11 @@
 
 use std::path::PathBuf;
 
-use crate::{AnyTransport, BusError, FaultConfig, FaultInjector, InProcessBus, Recorder, SocketCan};
+use ehps_protocol::Node;
+
+use crate::{
+    run_node, AnyTransport, BusError, FaultConfig, FaultInjector, InProcessBus, Recorder, RunReport, SocketCan,
+};
 
 /// The transport stack the binaries use: recording around fault injection around the bus.
 pub type RigTransport = Recorder<FaultInjector<AnyTransport>>;
@@ -35,6 +39,23 @@ impl BusArgs {
     pub fn open(&self, faults: FaultConfig) -> Result<RigTransport, BusError> {
         let bus = AnyTransport::SocketCan(SocketCan::open(&self.bus)?);
         Recorder::new(FaultInjector::new(bus, faults), self.record.as_deref())
+    }
+
+    /// What the bus-facing binaries do: opens the interface and runs `node` on a single-threaded
+    /// runtime until the node is finished or SIGINT/SIGTERM, then writes out the recording. An
+    /// interface that cannot be opened comes back as [`BusError::Open`].
+    pub fn run_until_signal<N: Node>(&self, node: &mut N, faults: FaultConfig) -> Result<RunReport, BusError> {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|source| BusError::Io { interface: self.bus.clone(), source })?;
+        runtime.block_on(async {
+            let mut transport = self.open(faults)?;
+            tracing::info!(bus = %self.bus, "running");
+            let report = run_node(node, &mut transport, shutdown_signal()).await?;
+            transport.flush()?;
+            Ok(report)
+        })
     }
 
     /// The same stack on an in-process bus (one-process runs and tests).

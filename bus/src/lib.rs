@@ -28,7 +28,7 @@ pub use hires::HiResTimer;
 pub use inproc::{InProcessBus, InProcessEndpoint};
 pub use latency::LatencyHistogram;
 pub use record::Recorder;
-pub use runner::{run_node, RunReport};
+pub use runner::{run_led, run_node, RunReport};
 pub use socketcan_transport::SocketCan;
 
 use ehps_protocol::CanFrame;

@@ -195,3 +195,25 @@ pub async fn run_node<N: Node, T: Transport>(
     last?;
     Ok(report)
 }
+
+/// Runs two nodes side by side until `leader` (the controller, say) is finished or `stop`
+/// completes; `follower` (the plant) stops then too, after handling what is already on the bus.
+/// Returns (leader's report, follower's report).
+pub async fn run_led<L: Node, TL: Transport, F: Node, TF: Transport>(
+    leader: &mut L,
+    leader_bus: &mut TL,
+    follower: &mut F,
+    follower_bus: &mut TF,
+    stop: impl Future<Output = ()>,
+) -> (Result<RunReport, BusError>, Result<RunReport, BusError>) {
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+    let lead = async {
+        let r = run_node(leader, leader_bus, stop).await;
+        let _ = done_tx.send(());
+        r
+    };
+    let follow = run_node(follower, follower_bus, async {
+        let _ = done_rx.await;
+    });
+    tokio::join!(lead, follow)
+}

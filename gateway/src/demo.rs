@@ -180,10 +180,6 @@ pub fn run(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     );
     let bar = common.progress((args.duration * 10.0) as u64, "running");
     let (plant_report, controller_report) = runtime.block_on(async {
-        let (stop_plant_tx, stop_plant_rx) = tokio::sync::oneshot::channel::<()>();
-        let plant_run = ehps_bus::run_node(&mut plant, &mut plant_bus, async {
-            let _ = stop_plant_rx.await;
-        });
         let signal = {
             let interrupted = interrupted.clone();
             async move {
@@ -191,11 +187,7 @@ pub fn run(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
                 interrupted.store(true, Ordering::Relaxed);
             }
         };
-        let controller_run = async {
-            let r = ehps_bus::run_node(&mut recorded, &mut controller_bus, signal).await;
-            let _ = stop_plant_tx.send(());
-            r
-        };
+        let rig = ehps_bus::run_led(&mut recorded, &mut controller_bus, &mut plant, &mut plant_bus, signal);
         let progress = async {
             let mut tick = tokio::time::interval(Duration::from_millis(500));
             loop {
@@ -219,7 +211,7 @@ pub fn run(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
             }
         };
         tokio::select! {
-            r = async { tokio::join!(plant_run, controller_run) } => r,
+            (c, p) = rig => (p, c),
             () = progress => unreachable!("the progress loop never ends"),
         }
     });

@@ -181,16 +181,7 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
         .unwrap();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(async {
-            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-            let plant_run = ehps_bus::run_node(&mut plant, &mut p_bus, async {
-                let _ = stop_rx.await;
-            });
-            let ctrl_run = async {
-                let r = ehps_bus::run_node(&mut ctrl, &mut c_bus, std::future::pending()).await;
-                let _ = stop_tx.send(());
-                r
-            };
-            let (p, c) = tokio::join!(plant_run, ctrl_run);
+            let (c, p) = ehps_bus::run_led(&mut ctrl, &mut c_bus, &mut plant, &mut p_bus, std::future::pending()).await;
             p.unwrap();
             c.unwrap();
         });

@@ -58,6 +58,14 @@ struct RunArgs {
     node_config: Option<PathBuf>,
 }
 
+/// A bus that cannot be opened is the user's to fix (exit code 2); other bus errors are failures.
+fn open_is_usage(e: ehps_bus::BusError) -> anyhow::Error {
+    match e {
+        ehps_bus::BusError::Open { .. } => usage(e.to_string()),
+        e => e.into(),
+    }
+}
+
 fn run(args: &RunArgs) -> anyhow::Result<()> {
     use ehps_plant::node::{PlantNode, PlantNodeConfig};
     let params = load_params(args.params.as_deref())?;
@@ -74,14 +82,8 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let faults = args.bus.fault_config().map_err(usage)?;
     let plant = Plant::new(Model::new(params).map_err(usage)?);
     let mut node = PlantNode::new(plant, config.clone()).map_err(usage)?;
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
-    let report = runtime.block_on(async {
-        let mut transport = args.bus.open(faults).map_err(|e| usage(e.to_string()))?;
-        tracing::info!(bus = %args.bus.bus, rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator running");
-        let report = ehps_bus::run_node(&mut node, &mut transport, ehps_bus::cli::shutdown_signal()).await?;
-        transport.flush()?;
-        anyhow::Ok(report)
-    })?;
+    tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
+    let report = args.bus.run_until_signal(&mut node, faults).map_err(open_is_usage)?;
     let s = node.stats();
     let classes: Vec<String> =
         ehps_protocol::FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), s.frames[c.index()])).collect();

@@ -5,7 +5,7 @@
 
 use std::cell::Cell;
 
-use ehps_bus::{run_node, FaultConfig, FaultInjector, InProcessBus};
+use ehps_bus::{run_led, run_node, FaultConfig, FaultInjector, InProcessBus};
 use ehps_control::node::{ControllerNode, ControllerNodeConfig};
 use ehps_control::scenario::ReferenceSpec;
 use ehps_control::{ControllerConfig, Internals};
@@ -54,19 +54,7 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     let max_error_m = Cell::new(0.0f64);
     let mut ctrl =
         Observed { node: controller_node(AlgorithmId::Proposed, 6.0), after_frame: watch_error(&max_error_m) };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let plant_run = async {
-        run_node(&mut plant, &mut plant_tx, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    };
-    let ctrl_run = async {
-        let r = run_node(&mut ctrl, &mut ctrl_tx, std::future::pending()).await;
-        let _ = stop_tx.send(());
-        r
-    };
-    let (p, c) = tokio::join!(plant_run, ctrl_run);
+    let (c, p) = run_led(&mut ctrl, &mut ctrl_tx, &mut plant, &mut plant_tx, std::future::pending()).await;
     let (p, c) = (p.unwrap(), c.unwrap());
     assert_eq!(ctrl.node.stats().steps, 6000, "6 s of control time at 1 kHz");
     // every command advanced one period, the final zero command too
@@ -88,19 +76,7 @@ async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
     let mut plant = plant_node(true);
     let max_error_m = Cell::new(0.0f64);
     let mut ctrl = Observed { node: controller_node(AlgorithmId::Bsmc, 3.0), after_frame: watch_error(&max_error_m) };
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let plant_run = async {
-        run_node(&mut plant, &mut plant_tx, async {
-            let _ = stop_rx.await;
-        })
-        .await
-    };
-    let ctrl_run = async {
-        let r = run_node(&mut ctrl, &mut ctrl_tx, std::future::pending()).await;
-        let _ = stop_tx.send(());
-        r
-    };
-    let (p, c) = tokio::join!(plant_run, ctrl_run);
+    let (c, p) = run_led(&mut ctrl, &mut ctrl_tx, &mut plant, &mut plant_tx, std::future::pending()).await;
     p.unwrap();
     c.unwrap();
     let frames = ctrl.node.stats().frames;

@@ -8,7 +8,7 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use ehps_bus::{run_node, InProcessBus};
+use ehps_bus::{run_led, InProcessBus};
 use ehps_control::node::{ControllerNode, ControllerNodeConfig};
 use ehps_control::scenario::ReferenceSpec;
 use ehps_control::ControllerConfig;
@@ -74,16 +74,7 @@ fn the_loop_allocates_nothing_per_period() {
             },
         };
         runtime.block_on(async {
-            let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-            let plant_run = run_node(&mut plant, &mut p_tx, async {
-                let _ = stop_rx.await;
-            });
-            let ctrl_run = async {
-                let r = run_node(&mut ctrl, &mut c_tx, std::future::pending()).await;
-                let _ = stop_tx.send(());
-                r
-            };
-            let (p, c) = tokio::join!(plant_run, ctrl_run);
+            let (c, p) = run_led(&mut ctrl, &mut c_tx, &mut plant, &mut p_tx, std::future::pending()).await;
             p.unwrap();
             c.unwrap();
         });

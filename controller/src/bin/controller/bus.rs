@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
 use ehps_cli::{read_input, usage};
 use ehps_control::node::{ControllerNode, ControllerNodeConfig};
 use ehps_control::scenario::{ReferenceSpec, Scenario};
@@ -80,13 +79,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut node =
         ControllerNode::new(algorithm, &controllers, &PlantParams::default(), reference, config.clone(), scenario.seed)
             .map_err(usage)?;
-    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
-    let report = runtime.block_on(async {
-        let mut transport = args.bus.open(faults).map_err(|e| usage(e.to_string()))?;
-        tracing::info!(bus = %args.bus.bus, algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller running");
-        let report = ehps_bus::run_node(&mut node, &mut transport, ehps_bus::cli::shutdown_signal()).await?;
-        transport.flush()?;
-        anyhow::Ok(report)
+    tracing::info!(algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller");
+    let report = args.bus.run_until_signal(&mut node, faults).map_err(|e| match e {
+        ehps_bus::BusError::Open { .. } => usage(e.to_string()),
+        e => e.into(),
     })?;
     let s = node.stats();
     let classes: Vec<String> =
