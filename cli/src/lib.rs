@@ -87,6 +87,19 @@ pub fn exit_with(result: anyhow::Result<()>) -> ExitCode {
     }
 }
 
+/// Reads and parses an optional configuration file, or gives the default without one. A file that
+/// cannot be read or does not parse is a usage error that names it.
+pub fn load_or_default<T: Default, E: std::fmt::Display>(
+    path: Option<&std::path::Path>,
+    what: &str,
+    parse: impl FnOnce(&str) -> Result<T, E>,
+) -> anyhow::Result<T> {
+    match path {
+        None => Ok(T::default()),
+        Some(p) => parse(&read_input(p, what)?).map_err(|e| usage(format!("{}: {e}", p.display()))),
+    }
+}
+
 /// Reads a file for configuration or input; a missing or unreadable file is a usage error.
 pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).map_err(|e| usage(format!("cannot read {what} {}: {e}", path.display())))

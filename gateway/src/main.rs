@@ -9,7 +9,7 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use ehps_cli::{read_input, usage, CommonArgs};
+use ehps_cli::{load_or_default, usage, CommonArgs};
 use ehps_gateway::telemetry::TelemetryConfig;
 use ehps_gateway::zconfig::ZenohOptions;
 use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
@@ -56,12 +56,7 @@ impl TelemetryArgs {
     /// The gateway's configuration and the Zenoh session's, validated.
     pub fn configs(&self, interface: &str) -> anyhow::Result<(GatewayConfig, zenoh::Config)> {
         ehps_gateway::gateway::validate_rig(&self.rig).map_err(usage)?;
-        let ids: CanIds = match &self.ids {
-            None => CanIds::default(),
-            Some(p) => {
-                toml::from_str(&read_input(p, "CAN ids")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-            }
-        };
+        let ids: CanIds = load_or_default(self.ids.as_deref(), "CAN ids", toml::from_str)?;
         ids.validate().map_err(usage)?;
         if let Some(r) = self.rate {
             if !(r.is_finite() && r > 0.0) {

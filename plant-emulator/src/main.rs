@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use ehps_cli::{read_input, usage, CommonArgs};
+use ehps_cli::{load_or_default, read_input, usage, CommonArgs};
 use ehps_plant::open_loop::{parse_input_csv, run_open_loop};
 use ehps_plant::{Model, Plant, PlantParams, DEFAULT_STEP_S};
 
@@ -69,12 +69,8 @@ fn open_is_usage(e: ehps_bus::BusError) -> anyhow::Error {
 fn run(args: &RunArgs) -> anyhow::Result<()> {
     use ehps_plant::node::{PlantNode, PlantNodeConfig};
     let params = load_params(args.params.as_deref())?;
-    let mut config: PlantNodeConfig = match &args.node_config {
-        None => PlantNodeConfig::default(),
-        Some(p) => {
-            toml::from_str(&read_input(p, "node configuration")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
+    let mut config: PlantNodeConfig =
+        load_or_default(args.node_config.as_deref(), "node configuration", toml::from_str)?;
     if let Some(r) = args.rate {
         config.rate_hz = r;
     }
@@ -102,11 +98,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
 
 /// Loads plant parameters: defaults, overridden by the TOML file when given.
 fn load_params(path: Option<&Path>) -> anyhow::Result<PlantParams> {
-    match path {
-        None => Ok(PlantParams::default()),
-        Some(p) => PlantParams::from_toml(&read_input(p, "plant parameters")?)
-            .map_err(|e| usage(format!("{}: {e}", p.display()))),
-    }
+    load_or_default(path, "plant parameters", PlantParams::from_toml)
 }
 
 fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Path>) -> anyhow::Result<()> {

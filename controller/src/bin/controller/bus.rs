@@ -3,14 +3,12 @@
 
 use std::path::PathBuf;
 
-use ehps_cli::{read_input, usage};
+use ehps_cli::{load_or_default, read_input, usage};
 use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-use ehps_control::scenario::{ReferenceSpec, Scenario};
-use ehps_control::ControllerConfig;
 use ehps_plant::PlantParams;
 use ehps_protocol::{AlgorithmId, CanIds, E2eReceiver, FrameClass};
 
-use crate::simulate::AlgorithmArg;
+use crate::simulate::{load_gains, load_scenario, AlgorithmArg};
 
 /// Arguments of `controller run`.
 #[derive(Debug, clap::Args)]
@@ -46,29 +44,10 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         AlgorithmArg::Proposed => AlgorithmId::Proposed,
         AlgorithmArg::All => return Err(usage("`controller run` takes one algorithm, not `all`")),
     };
-    let scenario = match &args.scenario {
-        None => Scenario::default(),
-        Some(p) => {
-            Scenario::from_toml(&read_input(p, "scenario")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
-    let reference = match &scenario.reference {
-        ReferenceSpec::Csv { path } => ReferenceSpec::table_from_csv(&read_input(path, "reference CSV")?)
-            .map_err(|e| usage(format!("{}: {e}", path.display())))?,
-        r => r.clone(),
-    };
-    let controllers = match &args.gains {
-        None => ControllerConfig::default(),
-        Some(p) => {
-            ControllerConfig::from_toml(&read_input(p, "gains")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
-    let mut config: ControllerNodeConfig = match &args.node_config {
-        None => ControllerNodeConfig::default(),
-        Some(p) => {
-            toml::from_str(&read_input(p, "node configuration")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
+    let scenario = load_scenario(args.scenario.as_deref())?;
+    let controllers = load_gains(args.gains.as_deref())?;
+    let mut config: ControllerNodeConfig =
+        load_or_default(args.node_config.as_deref(), "node configuration", toml::from_str)?;
     if let Some(r) = args.rate {
         config.rate_hz = r;
     }
@@ -76,9 +55,15 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         config.duration_s = args.duration;
     }
     let faults = args.bus.fault_config().map_err(usage)?;
-    let mut node =
-        ControllerNode::new(algorithm, &controllers, &PlantParams::default(), reference, config.clone(), scenario.seed)
-            .map_err(usage)?;
+    let mut node = ControllerNode::new(
+        algorithm,
+        &controllers,
+        &PlantParams::default(),
+        scenario.reference,
+        config.clone(),
+        scenario.seed,
+    )
+    .map_err(usage)?;
     tracing::info!(algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller");
     let report = args.bus.run_until_signal(&mut node, faults).map_err(|e| match e {
         ehps_bus::BusError::Open { .. } => usage(e.to_string()),
@@ -119,10 +104,7 @@ pub struct ReplayArgs {
 
 /// `controller replay`: every frame through the E2E checker and decoder; counts by class.
 pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
-    let ids: CanIds = match &args.ids {
-        None => CanIds::default(),
-        Some(p) => toml::from_str(&read_input(p, "CAN ids")?).map_err(|e| usage(format!("{}: {e}", p.display())))?,
-    };
+    let ids: CanIds = load_or_default(args.ids.as_deref(), "CAN ids", toml::from_str)?;
     ids.validate().map_err(usage)?;
     let text = read_input(&args.capture, "log")?;
     let mut rx = E2eReceiver::new(ids);

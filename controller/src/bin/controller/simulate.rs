@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use ehps_cli::{read_input, usage, CommonArgs};
+use ehps_cli::{load_or_default, usage, CommonArgs};
 use ehps_control::scenario::{ReferenceSpec, Scenario};
 use ehps_control::study::{self, Metrics, StudySetup};
 use ehps_control::{ControllerConfig, Internals};
@@ -80,18 +80,22 @@ struct MetricsJson {
     wall_time_s: f64,
 }
 
-fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
-    let mut scenario = match &args.scenario {
-        None => Scenario::default(),
-        Some(p) => {
-            Scenario::from_toml(&read_input(p, "scenario")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
+/// The scenario file (or the paper's), with a CSV reference read in.
+pub fn load_scenario(path: Option<&Path>) -> anyhow::Result<Scenario> {
+    let mut scenario = load_or_default(path, "scenario", Scenario::from_toml)?;
     if let ReferenceSpec::Csv { path } = &scenario.reference {
-        let text = read_input(path, "reference CSV")?;
-        scenario.reference =
-            ReferenceSpec::table_from_csv(&text).map_err(|e| usage(format!("{}: {e}", path.display())))?;
+        scenario.reference = load_or_default(Some(path), "reference CSV", ReferenceSpec::table_from_csv)?;
     }
+    Ok(scenario)
+}
+
+/// The controller settings overrides (or the defaults).
+pub fn load_gains(path: Option<&Path>) -> anyhow::Result<ControllerConfig> {
+    load_or_default(path, "gains", ControllerConfig::from_toml)
+}
+
+fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
+    let mut scenario = load_scenario(args.scenario.as_deref())?;
     if let Some(d) = args.duration {
         scenario.duration_s = d;
     }
@@ -101,17 +105,8 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     if let Some(s) = args.seed {
         scenario.seed = s;
     }
-    let plant = match &args.plant {
-        None => PlantParams::default(),
-        Some(p) => PlantParams::from_toml(&read_input(p, "plant parameters")?)
-            .map_err(|e| usage(format!("{}: {e}", p.display())))?,
-    };
-    let controllers = match &args.gains {
-        None => ControllerConfig::default(),
-        Some(p) => {
-            ControllerConfig::from_toml(&read_input(p, "gains")?).map_err(|e| usage(format!("{}: {e}", p.display())))?
-        }
-    };
+    let plant = load_or_default(args.plant.as_deref(), "plant parameters", PlantParams::from_toml)?;
+    let controllers = load_gains(args.gains.as_deref())?;
     scenario.validate(plant.l_m).map_err(usage)?;
     scenario.plant_steps_per_period(ehps_plant::DEFAULT_STEP_S).map_err(usage)?;
     Ok(StudySetup { plant, nominal: PlantParams::default(), controllers, scenario })
