@@ -113,14 +113,20 @@ fn new_probe(n: u64) -> Arc<Probe> {
     })
 }
 
-async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
+/// A listening session on a free loopback port and a subscribing session connected to it.
+async fn session_pair() -> (zenoh::Session, zenoh::Session) {
     let endpoint = free_endpoint();
-    let gw_session = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}")))
+    let listening = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}")))
         .await
         .unwrap_or_else(|e| panic!("{e}"));
-    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap_or_else(|e| panic!("{e}")))
+    let connected = zenoh::open(loopback(&[], &[endpoint]).unwrap_or_else(|e| panic!("{e}")))
         .await
         .unwrap_or_else(|e| panic!("{e}"));
+    (listening, connected)
+}
+
+async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
+    let (gw_session, sub_session) = session_pair().await;
     let probe = new_probe(n);
     let _sub = subscribe(&sub_session, "ehps/bench/sensors", probe.clone()).await;
     let bus = InProcessBus::new(1 << 16);
@@ -159,13 +165,7 @@ async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
 }
 
 async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
-    let endpoint = free_endpoint();
-    let pub_session = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}")))
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
-    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap_or_else(|e| panic!("{e}")))
-        .await
-        .unwrap_or_else(|e| panic!("{e}"));
+    let (pub_session, sub_session) = session_pair().await;
     let probe = new_probe(n);
     let _sub = subscribe(&sub_session, "ehps/floor/sensors", probe.clone()).await;
     let publisher = pub_session
