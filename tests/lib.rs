@@ -47,30 +47,3 @@ pub fn write_file(dir: &std::path::Path, name: &str, text: &str) -> String {
     std::fs::write(&p, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", p.display()));
     p.to_string_lossy().into_owned()
 }
-
-/// A node that runs a closure after every frame it handles, to watch its state from a test.
-pub struct Observed<N, F> {
-    /// The node.
-    pub node: N,
-    /// Called with the node after each `on_frame`.
-    pub after_frame: F,
-}
-
-impl<N: ehps_protocol::Node, F: FnMut(&N)> ehps_protocol::Node for Observed<N, F> {
-    fn on_frame(&mut self, now_us: u64, frame: &ehps_protocol::CanFrame, out: &mut Vec<ehps_protocol::CanFrame>) {
-        self.node.on_frame(now_us, frame, out);
-        (self.after_frame)(&self.node);
-    }
-    fn on_timer(&mut self, now_us: u64, out: &mut Vec<ehps_protocol::CanFrame>) {
-        self.node.on_timer(now_us, out)
-    }
-    fn next_deadline_us(&self) -> Option<u64> {
-        self.node.next_deadline_us()
-    }
-    fn finished(&self) -> bool {
-        self.node.finished()
-    }
-    fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<ehps_protocol::CanFrame>) {
-        self.node.on_shutdown(now_us, out)
-    }
-}

@@ -72,11 +72,6 @@ impl<T: Transport> FaultInjector<T> {
     pub fn counts(&self) -> FaultCounts {
         self.counts
     }
-
-    /// The wrapped transport.
-    pub fn into_inner(self) -> T {
-        self.inner
-    }
 }
 
 impl<T: Transport> Transport for FaultInjector<T> {

@@ -53,16 +53,6 @@ impl LatencyHistogram {
         }
         Some(self.max_ns as f64 / 1000.0)
     }
-
-    /// Adds another histogram's samples.
-    pub fn merge(&mut self, other: &Self) {
-        for (a, b) in self.buckets.iter_mut().zip(other.buckets.iter()) {
-            *a += b;
-        }
-        self.overflow += other.overflow;
-        self.count += other.count;
-        self.max_ns = self.max_ns.max(other.max_ns);
-    }
 }
 
 #[cfg(test)]

@@ -12,7 +12,6 @@
 //! (`ehps-plant`, `ehps-control`), which know nothing of sockets.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
-pub mod cli;
 mod error;
 mod fault;
 mod hires;
@@ -28,7 +27,7 @@ pub use hires::HiResTimer;
 pub use inproc::{InProcessBus, InProcessEndpoint};
 pub use latency::LatencyHistogram;
 pub use record::Recorder;
-pub use runner::{run_led, run_node, RunReport};
+pub use runner::{run_node, run_pair, RunReport};
 pub use socketcan_transport::SocketCan;
 
 use ehps_protocol::CanFrame;

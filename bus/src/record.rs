@@ -48,11 +48,6 @@ impl<T: Transport> Recorder<T> {
             None => Ok(()),
         }
     }
-
-    /// The wrapped transport.
-    pub fn inner_mut(&mut self) -> &mut T {
-        &mut self.inner
-    }
 }
 
 impl<T> Drop for Recorder<T> {

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use tokio::time::Instant;
 
-use ehps_protocol::{CanFrame, Node};
+use ehps_protocol::{CanFrame, Node, NodeEvent};
 
 use crate::{BusError, LatencyHistogram, Transport};
 
@@ -84,8 +84,16 @@ fn enter_trouble<N: Node>(in_trouble: &mut bool, node: &mut N) {
     }
 }
 
+/// Hands every event the node has queued to `on_event`.
+fn drain<N: Node>(node: &mut N, on_event: &mut impl FnMut(NodeEvent<N::Step>)) {
+    while let Some(event) = node.poll_event() {
+        on_event(event);
+    }
+}
+
 /// Runs `node` over `transport` until the node is finished, `stop` completes, or the bus closes.
-/// On the way out the node's last frames (a zero command, say) are sent.
+/// On the way out the node's last frames (a zero command, say) are sent. Every event the node
+/// queues is handed to `on_event` after the call that queued it (pass `|_| {}` to ignore them).
 ///
 /// Transient trouble (error frames, buffer full, a lagging receiver, a socket error) is logged,
 /// reported to the node (`Status` shows it) and retried with exponential backoff from 100 µs to
@@ -94,6 +102,7 @@ pub async fn run_node<N: Node, T: Transport>(
     node: &mut N,
     transport: &mut T,
     stop: impl Future<Output = ()>,
+    mut on_event: impl FnMut(NodeEvent<N::Step>),
 ) -> Result<RunReport, BusError> {
     let start = Instant::now();
     let now_us = || start.elapsed().as_micros() as u64;
@@ -106,6 +115,7 @@ pub async fn run_node<N: Node, T: Transport>(
     let hires = (!tokio_clock_paused()).then(crate::HiResTimer::new);
     tokio::pin!(stop);
     let result = loop {
+        drain(node, &mut on_event);
         if node.finished() {
             break Ok(());
         }
@@ -132,6 +142,7 @@ pub async fn run_node<N: Node, T: Transport>(
                             if let Err(e) = flush(transport, &mut out, &mut report).await {
                                 tracing::warn!("{}: {e}", transport.interface());
                             }
+                            drain(node, &mut on_event);
                         }
                         _ => break,
                     }
@@ -191,6 +202,7 @@ pub async fn run_node<N: Node, T: Transport>(
     };
     node.on_shutdown(now_us(), &mut out);
     let last = flush(transport, &mut out, &mut report).await;
+    drain(node, &mut on_event);
     result?;
     last?;
     Ok(report)
@@ -198,22 +210,25 @@ pub async fn run_node<N: Node, T: Transport>(
 
 /// Runs two nodes side by side until `leader` (the controller, say) is finished or `stop`
 /// completes; `follower` (the plant) stops then too, after handling what is already on the bus.
-/// Returns (leader's report, follower's report).
-pub async fn run_led<L: Node, TL: Transport, F: Node, TF: Transport>(
-    leader: &mut L,
-    leader_bus: &mut TL,
-    follower: &mut F,
-    follower_bus: &mut TF,
+/// Each node's events go to its own sink. Returns (leader's report, follower's report).
+pub async fn run_pair<L: Node, TL: Transport, F: Node, TF: Transport>(
+    (leader, leader_bus, on_leader_event): (&mut L, &mut TL, impl FnMut(NodeEvent<L::Step>)),
+    (follower, follower_bus, on_follower_event): (&mut F, &mut TF, impl FnMut(NodeEvent<F::Step>)),
     stop: impl Future<Output = ()>,
 ) -> (Result<RunReport, BusError>, Result<RunReport, BusError>) {
     let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
     let lead = async {
-        let r = run_node(leader, leader_bus, stop).await;
+        let r = run_node(leader, leader_bus, stop, on_leader_event).await;
         let _ = done_tx.send(());
         r
     };
-    let follow = run_node(follower, follower_bus, async {
-        let _ = done_rx.await;
-    });
+    let follow = run_node(
+        follower,
+        follower_bus,
+        async {
+            let _ = done_rx.await;
+        },
+        on_follower_event,
+    );
     tokio::join!(lead, follow)
 }

@@ -1,16 +1,17 @@
 //! Command-line plumbing shared by the ehps-hil binaries (`plant-emulator`, `controller`,
-//! `gateway`): the arguments every binary flattens in, logging through `tracing` (filtered by
-//! `RUST_LOG`), exit codes, progress bars that appear only on a terminal, and the tracking and
-//! error figures ([`plot`]).
+//! `gateway`): the arguments every binary flattens in ([`CommonArgs`], [`bus::BusArgs`],
+//! [`AlgorithmArg`]), running a node on the bus until a signal ([`bus`]), logging through
+//! `tracing` (filtered by `RUST_LOG`), exit codes, and progress bars that appear only on a terminal.
 //!
-//! What it does not do: parse any binary's own arguments or know about the plant, the protocol or
-//! the algorithms.
+//! What it does not do: parse any binary's own arguments, or know about the plant or the
+//! algorithms beyond the protocol's names for them.
 
-pub mod plot;
+pub mod bus;
 
 use std::io::IsTerminal;
 use std::process::ExitCode;
 
+use ehps_protocol::AlgorithmId;
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// Arguments every binary accepts.
@@ -51,6 +52,42 @@ impl CommonArgs {
         bar.set_style(style);
         bar.set_message(what.to_string());
         bar
+    }
+}
+
+/// `--algorithm`: the protocol's algorithm names ([`AlgorithmId::name`]), or `all`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum AlgorithmArg {
+    /// PID.
+    Pid,
+    /// Actor-critic PID.
+    Acpid,
+    /// Adaptive backstepping sliding mode (model-based).
+    Bsmc,
+    /// The paper's model-free BSM-RBF.
+    Proposed,
+    /// All four.
+    All,
+}
+
+impl AlgorithmArg {
+    /// The algorithms named.
+    pub fn algorithms(self) -> Vec<AlgorithmId> {
+        match self {
+            AlgorithmArg::Pid => vec![AlgorithmId::Pid],
+            AlgorithmArg::Acpid => vec![AlgorithmId::Acpid],
+            AlgorithmArg::Bsmc => vec![AlgorithmId::Bsmc],
+            AlgorithmArg::Proposed => vec![AlgorithmId::Proposed],
+            AlgorithmArg::All => AlgorithmId::ALL.to_vec(),
+        }
+    }
+
+    /// The one algorithm named; `all` is a usage error for `command`, which runs one.
+    pub fn one(self, command: &str) -> anyhow::Result<AlgorithmId> {
+        match self.algorithms()[..] {
+            [one] => Ok(one),
+            _ => Err(usage(format!("`{command}` takes one algorithm, not `all`"))),
+        }
     }
 }
 
@@ -103,4 +140,20 @@ pub fn load_or_default<T: Default, E: std::fmt::Display>(
 /// Reads a file for configuration or input; a missing or unreadable file is a usage error.
 pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).map_err(|e| usage(format!("cannot read {what} {}: {e}", path.display())))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn algorithm_names_are_the_protocols() {
+        use clap::ValueEnum;
+        for a in AlgorithmId::ALL {
+            let arg = AlgorithmArg::from_str(a.name(), false).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(arg.one("x").ok(), Some(a));
+        }
+        assert!(AlgorithmArg::All.one("x").is_err());
+        assert_eq!(AlgorithmArg::All.algorithms(), AlgorithmId::ALL);
+    }
 }

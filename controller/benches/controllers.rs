@@ -6,9 +6,9 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ehps_control::study::{run, StudySetup};
-use ehps_control::{AnyController, ControlInput, ControllerConfig, Internals};
-use ehps_plant::PlantParams;
+use ehps_algorithms::study::{run, StudySetup};
+use ehps_algorithms::{AnyController, ControlInput, ControllerConfig, Internals};
+use ehps_plant_model::PlantParams;
 use ehps_protocol::AlgorithmId;
 
 fn bench_steps(c: &mut Criterion) {
@@ -16,7 +16,7 @@ fn bench_steps(c: &mut Criterion) {
     for a in AlgorithmId::ALL {
         let mut controller = AnyController::new(a, &ControllerConfig::default(), &PlantParams::default(), 1)
             .unwrap_or_else(|e| panic!("default configuration is valid: {e}"));
-        let reference = ehps_control::scenario::ReferenceSpec::default();
+        let reference = ehps_algorithms::scenario::ReferenceSpec::default();
         let mut k = 0u64;
         group.bench_function(a.name(), |b| {
             b.iter(|| {

@@ -11,11 +11,11 @@
 
 use std::time::Duration;
 
+use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
+use ehps_algorithms::scenario::ReferenceSpec;
+use ehps_algorithms::ControllerConfig;
 use ehps_bus::{run_node, AnyTransport, InProcessBus, LatencyHistogram, SocketCan, Transport};
-use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-use ehps_control::scenario::ReferenceSpec;
-use ehps_control::ControllerConfig;
-use ehps_plant::PlantParams;
+use ehps_plant_model::PlantParams;
 use ehps_protocol::{AlgorithmId, CanIds, E2eSender, Message, Sensors};
 
 fn report(what: &str, h: &LatencyHistogram) {
@@ -45,9 +45,14 @@ async fn probe(mut plant: impl Transport, mut controller: impl Transport + Send 
     let controller_thread = std::thread::spawn(move || {
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap_or_else(|e| panic!("{e}"));
         rt.block_on(async {
-            run_node(&mut node, &mut controller, async {
-                let _ = stop_rx.await;
-            })
+            run_node(
+                &mut node,
+                &mut controller,
+                async {
+                    let _ = stop_rx.await;
+                },
+                |_| {},
+            )
             .await
             .unwrap_or_else(|e| panic!("{e}"))
         })

@@ -3,9 +3,9 @@
 //!
 //!     cargo run --release -p ehps-control --example seed_sweep [-- [GAINS.toml] [PLANT.toml]]
 
-use ehps_control::study::{run, StudySetup};
-use ehps_control::ControllerConfig;
-use ehps_plant::PlantParams;
+use ehps_algorithms::study::{run, StudySetup};
+use ehps_algorithms::ControllerConfig;
+use ehps_plant_model::PlantParams;
 use ehps_protocol::AlgorithmId;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {

@@ -1,28 +1,7 @@
-//! Control algorithms of ehps-hil and the offline closed-loop study, sans IO.
+//! The controller program's library: the paper's Figs. 4 and 5 drawn from a study's runs
+//! ([`figures`]), shared by `controller simulate` and the one-command demo (`ehps-rig`).
 //!
-//! What it does: the paper's four controllers as plain structs whose `step(input, dt)` returns the
-//! command with the algorithm's internals ([`pid`], [`acpid`], [`backstepping`] for the adaptive
-//! BSMC and the proposed BSM-RBF), their building blocks ([`acnn`] eqs. 32–36, [`levant`]
-//! eq. 16, [`rbf`] eqs. 13–15 and 26–27), one enum to run any of them ([`algorithms`]), and the
-//! closed loop against the plant model on a virtual clock ([`study`], [`scenario`]).
-//!
-//! What it does not do: read clocks, files or sockets. The sample time is passed in; the
-//! `controller` binary does the IO (CSV, plots, metrics, and later the CAN bus).
-#![cfg_attr(test, allow(clippy::unwrap_used))]
+//! What it does not do: control. The algorithms, the controller's bus node and the closed loop on
+//! a virtual clock are `ehps-algorithms`, which has no IO; this crate writes files.
 
-pub mod acnn;
-pub mod acpid;
-pub mod algorithms;
-pub mod backstepping;
-mod error;
-pub mod levant;
-pub mod node;
-pub mod pid;
-pub mod rbf;
-pub mod scenario;
-pub mod study;
-mod types;
-
-pub use algorithms::{AnyController, AnyOutput, ControllerConfig, ProposedConfig};
-pub use error::ControlError;
-pub use types::{saturate, ControlInput, Internals, Reference};
+pub mod figures;

@@ -11,10 +11,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use ehps_bus::{HiResTimer, InProcessBus, LatencyHistogram, Transport};
-use ehps_gateway::telemetry::TelemetryConfig;
-use ehps_gateway::zconfig::loopback;
-use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
 use ehps_protocol::{CanIds, E2eSender, Message, Sensors};
+use ehps_telemetry::telemetry::TelemetryConfig;
+use ehps_telemetry::zconfig::loopback;
+use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap_or_else(|e| panic!("{e}"));

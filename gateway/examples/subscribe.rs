@@ -6,9 +6,9 @@
 #[tokio::main]
 async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     let mut args = std::env::args().skip(1);
-    let endpoint = args.next().unwrap_or_else(|| ehps_gateway::zconfig::DEFAULT_LISTEN.to_string());
+    let endpoint = args.next().unwrap_or_else(|| ehps_telemetry::zconfig::DEFAULT_LISTEN.to_string());
     let rig = args.next().unwrap_or_else(|| "rig".to_string());
-    let config = ehps_gateway::zconfig::loopback(&[], &[endpoint])?;
+    let config = ehps_telemetry::zconfig::loopback(&[], &[endpoint])?;
     let session = zenoh::open(config).await?;
     let subscriber = session.declare_subscriber(format!("ehps/{rig}/**")).await?;
     while let Ok(sample) = subscriber.recv_async().await {

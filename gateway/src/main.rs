@@ -1,7 +1,6 @@
-//! `gateway`: republishes the CAN bus over Eclipse Zenoh (`run`), and runs the whole rig in one
-//! command (`demo`: plant emulator, controller and gateway, in real time).
-
-mod demo;
+//! `gateway`: republishes the CAN bus over Eclipse Zenoh (`run`), and is the front door of the
+//! whole rig in one command (`demo`: plant emulator, controller and gateway in real time, which
+//! `ehps-rig` runs).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -9,11 +8,12 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use ehps_cli::{load_or_default, usage, CommonArgs};
-use ehps_gateway::telemetry::TelemetryConfig;
-use ehps_gateway::zconfig::ZenohOptions;
-use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
+use ehps_cli::bus::BusArgs;
+use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
 use ehps_protocol::CanIds;
+use ehps_telemetry::telemetry::TelemetryConfig;
+use ehps_telemetry::zconfig::ZenohOptions;
+use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 #[derive(Debug, Parser)]
 #[command(name = "gateway", version, about = "EHPS bus telemetry over Eclipse Zenoh")]
@@ -55,7 +55,7 @@ pub struct TelemetryArgs {
 impl TelemetryArgs {
     /// The gateway's configuration and the Zenoh session's, validated.
     pub fn configs(&self, interface: &str) -> anyhow::Result<(GatewayConfig, zenoh::Config)> {
-        ehps_gateway::gateway::validate_rig(&self.rig).map_err(usage)?;
+        ehps_telemetry::gateway::validate_rig(&self.rig).map_err(usage)?;
         let ids: CanIds = load_or_default(self.ids.as_deref(), "CAN ids", toml::from_str)?;
         ids.validate().map_err(usage)?;
         if let Some(r) = self.rate {
@@ -71,7 +71,7 @@ impl TelemetryArgs {
             listen: self.listen.clone(),
             connect: self.connect.clone(),
         };
-        let zenoh = ehps_gateway::zconfig::build(&options).map_err(usage)?;
+        let zenoh = ehps_telemetry::zconfig::build(&options).map_err(usage)?;
         let telemetry =
             TelemetryConfig { ids, bitrate: self.bitrate, max_rate_hz: self.rate, interface: interface.to_string() };
         Ok((GatewayConfig { rig: self.rig.clone(), telemetry, queue_capacity: 4096 }, zenoh))
@@ -82,34 +82,89 @@ impl TelemetryArgs {
 enum Command {
     /// Read every frame on the bus and publish it under ehps/<rig>/ over Zenoh.
     Run {
-        /// CAN interface (`vcan0`, `can0`, …).
-        #[arg(long, value_name = "IFACE")]
-        bus: String,
+        #[command(flatten)]
+        bus: BusArgs,
         #[command(flatten)]
         telemetry: TelemetryArgs,
-        /// Record every frame in candump's log format.
-        #[arg(long, value_name = "FILE.log")]
-        record: Option<PathBuf>,
     },
     /// Plant emulator, controller and gateway together in real time, with telemetry on Zenoh.
-    Demo(demo::DemoArgs),
+    Demo(DemoArgs),
 }
 
-fn run(bus: &str, telemetry: &TelemetryArgs, record: Option<&std::path::Path>) -> anyhow::Result<()> {
-    let (config, zenoh) = telemetry.configs(bus)?;
+/// Arguments of `gateway demo`.
+#[derive(Debug, clap::Args)]
+struct DemoArgs {
+    /// CAN interface; default: the in-process bus.
+    #[arg(long, value_name = "IFACE")]
+    bus: Option<String>,
+    /// Algorithm to run.
+    #[arg(long, value_enum, default_value = "proposed")]
+    algorithm: AlgorithmArg,
+    /// Control time to run, s (the paper's scenario is 20 s).
+    #[arg(long, default_value_t = 20.0)]
+    duration: f64,
+    /// Where the metrics and the figures go.
+    #[arg(long, default_value = "target/demo")]
+    out: PathBuf,
+    #[command(flatten)]
+    telemetry: TelemetryArgs,
+}
+
+fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
+    let algorithm = args.algorithm.one("gateway demo")?;
+    let interface = args.bus.clone().unwrap_or_else(|| "inproc".into());
+    let (gateway, zenoh) = args.telemetry.configs(&interface)?;
+    let endpoints = if args.telemetry.listen.is_empty() {
+        vec![ehps_telemetry::zconfig::DEFAULT_LISTEN.to_string()]
+    } else {
+        args.telemetry.listen.clone()
+    };
+    let options = ehps_rig::DemoOptions {
+        bus: args.bus.clone(),
+        algorithm,
+        duration_s: args.duration,
+        out: args.out.clone(),
+        gateway,
+        zenoh,
+        endpoints,
+    };
+    let s = ehps_rig::run(common, options)?;
+    let m = &s.metrics;
+    println!("algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  RMS u [V]     steps  reaction p50/p99 [µs]  published  drops");
+    println!(
+        "{:<10} {:>11.4} {:>12.4} {:>18.4} {:>10.3} {:>9} {:>10.0} / {:<8.0} {:>10} {:>6}",
+        s.algorithm,
+        m.rms_error_m * 1e3,
+        m.max_abs_error_m * 1e3,
+        m.max_abs_error_steady_m * 1e3,
+        m.rms_u_v,
+        m.steps,
+        s.reaction_p50_us,
+        s.reaction_p99_us,
+        s.published,
+        s.queue_drops
+    );
+    println!(
+        "(errors as the controller measured them, over the bus); wrote {}/{{metrics.json,tracking.png,error.png}}",
+        args.out.display()
+    );
+    Ok(())
+}
+
+fn run(bus: &BusArgs, telemetry: &TelemetryArgs) -> anyhow::Result<()> {
+    let (config, zenoh) = telemetry.configs(&bus.bus)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let socket =
-            ehps_bus::AnyTransport::SocketCan(ehps_bus::SocketCan::open(bus).map_err(|e| usage(e.to_string()))?);
-        let transport = ehps_bus::Recorder::new(socket, record).map_err(|e| usage(e.to_string()))?;
+        let mut transport = bus.open()?;
         let session = zenoh::open(zenoh).await.map_err(|e| usage(format!("zenoh: {e}")))?;
-        tracing::info!(bus, rig = %config.rig, "gateway publishing under ehps/{}/", config.rig);
+        tracing::info!(bus = %bus.bus, rig = %config.rig, "gateway publishing under ehps/{}/", config.rig);
         let counters = Arc::new(GatewayCounters::default());
-        run_gateway(transport, &session, config, counters.clone(), ehps_bus::cli::shutdown_signal()).await?;
+        run_gateway(&mut transport, &session, config, counters.clone(), ehps_cli::bus::shutdown_signal()).await?;
+        transport.flush()?;
         tracing::info!(
             frames = counters.frames.load(std::sync::atomic::Ordering::Relaxed),
             published = counters.published.load(std::sync::atomic::Ordering::Relaxed),
@@ -125,8 +180,8 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.common.init_logging();
     let result = match &cli.command {
-        Command::Run { bus, telemetry, record } => run(bus, telemetry, record.as_deref()),
-        Command::Demo(args) => demo::run(&cli.common, args),
+        Command::Run { bus, telemetry } => run(bus, telemetry),
+        Command::Demo(args) => demo(&cli.common, args),
     };
     ehps_cli::exit_with(result)
 }

@@ -5,7 +5,7 @@
 use std::hint::black_box;
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use ehps_plant::{Model, Plant, PlantParams, DEFAULT_STEP_S};
+use ehps_plant_model::{Model, Plant, PlantParams, DEFAULT_STEP_S};
 
 fn model() -> Model {
     Model::new(PlantParams::default()).unwrap_or_else(|e| panic!("default parameters are valid: {e}"))

@@ -9,8 +9,8 @@ use std::time::Instant;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use ehps_cli::{load_or_default, read_input, usage, CommonArgs};
-use ehps_plant::open_loop::{parse_input_csv, run_open_loop};
-use ehps_plant::{Model, Plant, PlantParams, DEFAULT_STEP_S};
+use ehps_plant_model::open_loop::{parse_input_csv, run_open_loop};
+use ehps_plant_model::{Model, Plant, PlantParams, DEFAULT_STEP_S};
 
 #[derive(Debug, Parser)]
 #[command(name = "plant-emulator", version, about = "EHPS pump-controlled cylinder emulator")]
@@ -42,7 +42,7 @@ enum Command {
 #[derive(Debug, clap::Args)]
 struct RunArgs {
     #[command(flatten)]
-    bus: ehps_bus::cli::BusArgs,
+    bus: ehps_cli::bus::BusArgs,
     /// Plant parameter overrides (TOML, names as in shared/ehps-model.md).
     #[arg(long)]
     params: Option<PathBuf>,
@@ -58,16 +58,8 @@ struct RunArgs {
     node_config: Option<PathBuf>,
 }
 
-/// A bus that cannot be opened is the user's to fix (exit code 2); other bus errors are failures.
-fn open_is_usage(e: ehps_bus::BusError) -> anyhow::Error {
-    match e {
-        ehps_bus::BusError::Open { .. } => usage(e.to_string()),
-        e => e.into(),
-    }
-}
-
 fn run(args: &RunArgs) -> anyhow::Result<()> {
-    use ehps_plant::node::{PlantNode, PlantNodeConfig};
+    use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
     let params = load_params(args.params.as_deref())?;
     let mut config: PlantNodeConfig =
         load_or_default(args.node_config.as_deref(), "node configuration", toml::from_str)?;
@@ -75,14 +67,11 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         config.rate_hz = r;
     }
     config.lockstep |= args.lockstep;
-    let faults = args.bus.fault_config().map_err(usage)?;
     let plant = Plant::new(Model::new(params).map_err(usage)?);
     let mut node = PlantNode::new(plant, config.clone()).map_err(usage)?;
     tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
-    let report = args.bus.run_until_signal(&mut node, faults).map_err(open_is_usage)?;
+    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();
-    let classes: Vec<String> =
-        ehps_protocol::FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), s.frames[c.index()])).collect();
     tracing::info!(
         periods = s.periods,
         commands = s.commands,
@@ -91,7 +80,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         sent = report.sent,
         bus_errors = report.bus_errors,
         "stopped; commands received: {}",
-        classes.join(" ")
+        ehps_protocol::FrameClass::summary(&s.frames)
     );
     Ok(())
 }

@@ -42,6 +42,6 @@ pub use message::{
     decode, encode, AlgorithmId, ControllerDiag, Decoded, GainPair, Message, NodeId, NodeState, PumpCommand, Sensors,
     Status, Sync,
 };
-pub use node::Node;
+pub use node::{EventQueue, Node, NodeEvent, StatusReporter};
 pub use receiver::{Checked, E2eReceiver, E2eSender, FrameClass};
 pub use spec::MessageKind;

@@ -103,6 +103,11 @@ impl AlgorithmId {
     /// Every algorithm, in DBC value order.
     pub const ALL: [AlgorithmId; 4] = [AlgorithmId::Pid, AlgorithmId::Acpid, AlgorithmId::Bsmc, AlgorithmId::Proposed];
 
+    /// The algorithm with this [`AlgorithmId::name`].
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|a| a.name() == name)
+    }
+
     /// Lower-case name, as on the command line.
     pub fn name(self) -> &'static str {
         match self {
@@ -131,11 +136,10 @@ impl ControllerDiag {
     /// Clamps each field to its signal's range, so that a diverging run still reports (as the
     /// saturated limit) instead of failing to encode.
     pub fn saturated(self) -> Self {
-        let clamp = |s: &SignalSpec, v: f64| if v.is_finite() { v.clamp(s.min, s.max) } else { 0.0 };
         Self {
-            x_ref_m: clamp(&spec::REF_POSITION, self.x_ref_m),
-            error_m: clamp(&spec::TRACKING_ERROR, self.error_m),
-            sliding_surface_m_s: clamp(&spec::SLIDING_SURFACE, self.sliding_surface_m_s),
+            x_ref_m: spec::REF_POSITION.clamp(self.x_ref_m),
+            error_m: spec::TRACKING_ERROR.clamp(self.error_m),
+            sliding_surface_m_s: spec::SLIDING_SURFACE.clamp(self.sliding_surface_m_s),
             ..self
         }
     }
@@ -148,6 +152,21 @@ pub struct GainPair {
     pub k: f64,
     /// Switching-type gain.
     pub eta: f64,
+}
+
+impl GainPair {
+    /// Clamps each gain to its float signal's range (NaN becomes 0), so that it always
+    /// encodes.
+    pub fn saturated(self) -> Self {
+        Self { k: spec::GAIN_K.clamp(self.k), eta: spec::GAIN_ETA.clamp(self.eta) }
+    }
+}
+
+impl PumpCommand {
+    /// Clamps the speed to the `Speed` signal's range (NaN becomes 0), so that it always encodes.
+    pub fn saturated(self) -> Self {
+        Self { speed_rad_s: spec::SPEED.clamp(self.speed_rad_s), ..self }
+    }
 }
 
 /// Lock-step period marker.

@@ -1,11 +1,19 @@
 //! The seam between a bus node's logic and its IO: a sans-IO state machine that is handed frames
-//! and timer expiries with the time, and answers with frames to send. The runner that owns the
-//! socket and the clock lives in `ehps-bus`; tests drive nodes with a virtual clock instead.
+//! and timer expiries with the time, answers with frames to send, and tells what happened through
+//! a queue of [`NodeEvent`]s that whoever drives it drains with [`Node::poll_event`] (in the
+//! manner of quinn-proto's `poll()`). The runner that owns the socket and the clock lives in
+//! `ehps-bus`; tests drive nodes with a virtual clock instead. Nothing needs to wrap a node to
+//! watch it.
 
-use crate::CanFrame;
+use std::collections::VecDeque;
+
+use crate::spec::fault;
+use crate::{CanFrame, FrameClass, NodeId, NodeState, Status};
 
 /// A bus node's logic (plant emulator, controller), free of sockets and clocks.
 pub trait Node {
+    /// What one step of the node's work reports (the controller's output, the plant's state).
+    type Step;
     /// A frame arrived at `now_us` (µs on the runner's monotonic clock). Frames to send go into
     /// `out`, which the runner empties after each call (it is reused, so the loop does not allocate).
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>);
@@ -22,5 +30,176 @@ pub trait Node {
     fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>);
     /// The transport reported trouble (interface down, buffer full, bus-off): the node reflects it
     /// in its `Status`. `recovered` is true once frames flow again.
-    fn on_bus_trouble(&mut self, _recovered: bool) {}
+    fn on_bus_trouble(&mut self, recovered: bool);
+    /// The oldest event not yet taken, if any. The runner drains this after every call above.
+    fn poll_event(&mut self) -> Option<NodeEvent<Self::Step>>;
+}
+
+/// Something a node did or saw, for telemetry, progress lines and tests.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NodeEvent<S> {
+    /// One step of the node's work (a control step with its output, a plant period).
+    Step(S),
+    /// The state reported in `Status` changed.
+    StateChanged {
+        /// Before.
+        from: NodeState,
+        /// After.
+        to: NodeState,
+    },
+    /// The transport reported trouble (`recovered` false) or frames flow again (true).
+    BusTrouble {
+        /// Frames flow again.
+        recovered: bool,
+    },
+    /// A frame meant for this node was not used.
+    InvalidFrame(FrameClass),
+}
+
+/// Events a node has not handed out yet: a bounded queue, allocated once, so that a node that
+/// nobody drains (an offline test) neither grows without bound nor allocates in its loop.
+#[derive(Debug, Clone)]
+pub struct EventQueue<S> {
+    events: VecDeque<NodeEvent<S>>,
+    capacity: usize,
+    dropped: u64,
+}
+
+impl<S> EventQueue<S> {
+    /// Room for `capacity` events; past that the oldest are dropped (and counted).
+    pub fn new(capacity: usize) -> Self {
+        let capacity = capacity.max(1);
+        Self { events: VecDeque::with_capacity(capacity), capacity, dropped: 0 }
+    }
+
+    /// Adds an event.
+    pub fn push(&mut self, event: NodeEvent<S>) {
+        if self.events.len() == self.capacity {
+            self.events.pop_front();
+            self.dropped += 1;
+        }
+        self.events.push_back(event);
+    }
+
+    /// The oldest event, if any.
+    pub fn pop(&mut self) -> Option<NodeEvent<S>> {
+        self.events.pop_front()
+    }
+
+    /// Events lost because nobody drained the queue in time.
+    pub fn dropped(&self) -> u64 {
+        self.dropped
+    }
+}
+
+/// The state and fault bits a node reports in `Status`, kept in one place for both nodes: state
+/// changes become events, bus trouble becomes `BUS_ERROR`, and the bits that mean "since the last
+/// status" are cleared once reported.
+#[derive(Debug, Clone)]
+pub struct StatusReporter {
+    node: NodeId,
+    state: NodeState,
+    faults: u16,
+    bus_trouble: bool,
+    since_last_status: u16,
+    report_now: bool,
+}
+
+impl StatusReporter {
+    /// A reporter for `node` in `Init`; `since_last_status` are the fault bits that describe the
+    /// interval since the previous `Status` (invalid frames, overruns) and are cleared once sent.
+    pub fn new(node: NodeId, since_last_status: u16) -> Self {
+        Self { node, state: NodeState::Init, faults: 0, bus_trouble: false, since_last_status, report_now: false }
+    }
+
+    /// The state reported now.
+    pub fn state(&self) -> NodeState {
+        self.state
+    }
+
+    /// The fault bits set now (without `BUS_ERROR`).
+    pub fn faults(&self) -> u16 {
+        self.faults
+    }
+
+    /// Moves to `to`; a change is queued as an event and reported at once rather than at the next
+    /// periodic status. Returns whether the state changed.
+    pub fn set_state<S>(&mut self, to: NodeState, events: &mut EventQueue<S>) -> bool {
+        if self.state == to {
+            return false;
+        }
+        events.push(NodeEvent::StateChanged { from: self.state, to });
+        self.state = to;
+        self.report_now = true;
+        true
+    }
+
+    /// Sets fault bits.
+    pub fn raise(&mut self, bits: u16) {
+        self.faults |= bits;
+    }
+
+    /// Clears fault bits.
+    pub fn clear(&mut self, bits: u16) {
+        self.faults &= !bits;
+    }
+
+    /// The transport's trouble, as [`Node::on_bus_trouble`] reports it; queued as an event.
+    pub fn bus_trouble<S>(&mut self, recovered: bool, events: &mut EventQueue<S>) {
+        self.bus_trouble = !recovered;
+        events.push(NodeEvent::BusTrouble { recovered });
+    }
+
+    /// Whether a state change is waiting to be reported.
+    pub fn report_due(&self) -> bool {
+        self.report_now
+    }
+
+    /// The `Status` to send now; clears the "since the last status" bits.
+    pub fn status(&mut self) -> Status {
+        let mut fault_code = self.faults;
+        if self.bus_trouble {
+            fault_code |= fault::BUS_ERROR;
+        }
+        self.faults &= !self.since_last_status;
+        self.report_now = false;
+        Status { node: self.node, state: self.state, fault_code }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_queue_drops_the_oldest_and_counts() {
+        let mut q = EventQueue::<u32>::new(2);
+        for k in 0..3 {
+            q.push(NodeEvent::Step(k));
+        }
+        assert_eq!(q.dropped(), 1);
+        assert_eq!(q.pop(), Some(NodeEvent::Step(1)));
+        assert_eq!(q.pop(), Some(NodeEvent::Step(2)));
+        assert_eq!(q.pop(), None);
+    }
+
+    #[test]
+    fn status_carries_bus_trouble_and_clears_interval_bits_once_sent() {
+        let mut q = EventQueue::<()>::new(4);
+        let mut r = StatusReporter::new(NodeId::Plant, fault::INVALID_FRAMES);
+        r.raise(fault::INVALID_FRAMES | fault::COMMAND_TIMEOUT);
+        r.bus_trouble(false, &mut q);
+        assert!(r.set_state(NodeState::Running, &mut q));
+        assert!(!r.set_state(NodeState::Running, &mut q));
+        assert!(r.report_due());
+        let s = r.status();
+        assert_eq!(s.fault_code, fault::INVALID_FRAMES | fault::COMMAND_TIMEOUT | fault::BUS_ERROR);
+        assert_eq!(s.state, NodeState::Running);
+        assert_eq!(r.status().fault_code, fault::COMMAND_TIMEOUT | fault::BUS_ERROR);
+        r.bus_trouble(true, &mut q);
+        assert_eq!(r.status().fault_code, fault::COMMAND_TIMEOUT);
+        assert_eq!(q.pop(), Some(NodeEvent::BusTrouble { recovered: false }));
+        assert_eq!(q.pop(), Some(NodeEvent::StateChanged { from: NodeState::Init, to: NodeState::Running }));
+        assert_eq!(q.pop(), Some(NodeEvent::BusTrouble { recovered: true }));
+    }
 }

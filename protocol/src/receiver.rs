@@ -52,11 +52,6 @@ impl E2eReceiver {
         Self { ids, last: [None; MessageKind::COUNT] }
     }
 
-    /// Forgets the counter history (after a restart of the peer, say).
-    pub fn reset(&mut self) {
-        self.last = [None; MessageKind::COUNT];
-    }
-
     /// Checks one frame. A repeated counter is rejected and leaves the history as it was, so the
     /// next fresh frame is accepted.
     pub fn check(&mut self, frame: &CanFrame) -> Result<Checked, ProtocolError> {
@@ -124,6 +119,12 @@ impl FrameClass {
             Err(ProtocolError::UnknownId { .. }) | Err(ProtocolError::InvalidId { .. }) => FrameClass::UnknownId,
             Err(_) => FrameClass::OutOfRange,
         }
+    }
+
+    /// `name=count` for every class, space-separated, as the binaries log it.
+    pub fn summary(counts: &[u64; Self::COUNT]) -> String {
+        let parts: Vec<String> = Self::ALL.iter().map(|c| format!("{}={}", c.name(), counts[c.index()])).collect();
+        parts.join(" ")
     }
 
     /// Position in [`FrameClass::ALL`].

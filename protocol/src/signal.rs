@@ -43,6 +43,15 @@ pub struct SignalSpec {
 }
 
 impl SignalSpec {
+    /// `value` limited to the signal's range; NaN becomes 0 (which every signal's range holds).
+    pub fn clamp(&self, value: f64) -> f64 {
+        if value.is_nan() {
+            0.0
+        } else {
+            value.clamp(self.min, self.max)
+        }
+    }
+
     fn mask(&self) -> u64 {
         if self.length >= 64 {
             u64::MAX

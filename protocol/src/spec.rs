@@ -15,6 +15,21 @@ pub mod fault {
     pub const OVERRUN: u16 = 1 << 3;
     /// Invalid frames (CRC, counter, length, range) were received since the last status.
     pub const INVALID_FRAMES: u16 = 1 << 4;
+
+    /// Every bit with its snake_case name, as telemetry and logs show it (the `FaultCode`
+    /// signal's DBC comment lists the same, which a test checks).
+    pub const ALL: [(u16, &str); 5] = [
+        (SENSORS_TIMEOUT, "sensors_timeout"),
+        (COMMAND_TIMEOUT, "command_timeout"),
+        (BUS_ERROR, "bus_error"),
+        (OVERRUN, "overrun"),
+        (INVALID_FRAMES, "invalid_frames"),
+    ];
+
+    /// The names of the bits set in `code`.
+    pub fn names(code: u16) -> impl Iterator<Item = &'static str> {
+        ALL.into_iter().filter(move |(bit, _)| code & bit != 0).map(|(_, name)| name)
+    }
 }
 
 /// Node numbers carried in `Status.Node`.
@@ -355,6 +370,15 @@ const _: () = assert!(SPEED.max >= 100.0 * std::f64::consts::PI);
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_fault_code_comment_names_every_bit() {
+        for (bit, name) in super::fault::ALL {
+            let words = name.replace('_', " ");
+            assert!(super::FAULT_CODE.comment.contains(&format!("{bit} {words}")), "{bit} {name}");
+        }
+        assert_eq!(super::fault::names(0b10100).collect::<Vec<_>>(), ["bus_error", "invalid_frames"]);
+    }
+
     use super::*;
 
     #[test]

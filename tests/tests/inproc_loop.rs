@@ -5,25 +5,22 @@
 
 use std::cell::Cell;
 
-use ehps_bus::{run_led, run_node, FaultConfig, FaultInjector, InProcessBus};
-use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-use ehps_control::scenario::ReferenceSpec;
-use ehps_control::{ControllerConfig, Internals};
-use ehps_integration_tests::Observed;
-use ehps_plant::node::{PlantNode, PlantNodeConfig};
-use ehps_plant::{Model, Plant, PlantParams, SensorConfig};
-use ehps_protocol::{AlgorithmId, FrameClass, NodeState};
+use ehps_algorithms::node::{ControlStep, ControllerNode, ControllerNodeConfig};
+use ehps_algorithms::scenario::ReferenceSpec;
+use ehps_algorithms::{ControllerConfig, Internals};
+use ehps_bus::{run_node, run_pair, FaultConfig, FaultInjector, InProcessBus};
+use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
+use ehps_plant_model::{Model, Plant, PlantParams, SensorConfig};
+use ehps_protocol::{AlgorithmId, FrameClass, NodeEvent, NodeState};
 
-/// Tracks the largest |x_d − x_measured| after 2 s of control time.
-fn watch_error(max: &Cell<f64>) -> impl FnMut(&ControllerNode) + '_ {
-    let mut steps = 0;
-    move |node| {
-        if node.stats().steps > steps && node.control_time_s() > 2.0 {
-            if let Some((o, _)) = node.last_output() {
-                max.set(max.get().max(o.error_m().abs()));
+/// Tracks the largest |x_d − x_measured| after 2 s of control time, from the controller's events.
+fn watch_error(max: &Cell<f64>) -> impl FnMut(NodeEvent<ControlStep>) + '_ {
+    move |event| {
+        if let NodeEvent::Step(step) = event {
+            if step.t_s >= 2.0 {
+                max.set(max.get().max(step.output.error_m().abs()));
             }
         }
-        steps = node.stats().steps;
     }
 }
 
@@ -52,16 +49,21 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     let (mut plant_tx, mut ctrl_tx) = (bus.endpoint(), bus.endpoint());
     let mut plant = plant_node(true);
     let max_error_m = Cell::new(0.0f64);
-    let mut ctrl =
-        Observed { node: controller_node(AlgorithmId::Proposed, 6.0), after_frame: watch_error(&max_error_m) };
-    let (c, p) = run_led(&mut ctrl, &mut ctrl_tx, &mut plant, &mut plant_tx, std::future::pending()).await;
+    let mut ctrl = controller_node(AlgorithmId::Proposed, 6.0);
+    let (c, p) = run_pair(
+        (&mut ctrl, &mut ctrl_tx, watch_error(&max_error_m)),
+        (&mut plant, &mut plant_tx, |_| {}),
+        std::future::pending(),
+    )
+    .await;
     let (p, c) = (p.unwrap(), c.unwrap());
-    assert_eq!(ctrl.node.stats().steps, 6000, "6 s of control time at 1 kHz");
+    assert_eq!(ctrl.stats().steps, 6000, "6 s of control time at 1 kHz");
+    assert_eq!(ctrl.events_dropped(), 0, "the runner drains every event");
     // every command advanced one period, the final zero command too
     assert_eq!(plant.stats().periods, 6001);
     let max_error_m = max_error_m.get();
     assert!(max_error_m < 0.5e-3, "max |e| after 2 s = {:.3} mm", max_error_m * 1e3);
-    assert_eq!(ctrl.node.stats().frames[FrameClass::Ok.index()], 6000);
+    assert_eq!(ctrl.stats().frames[FrameClass::Ok.index()], 6000);
     assert!(c.reaction.count() >= 6000 && p.sent >= 6000);
     // the last command is zero speed, so the plant's pump stands still
     assert_eq!(plant.speed_rad_s(), 0.0);
@@ -75,16 +77,28 @@ async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
     let mut ctrl_tx = bus.endpoint();
     let mut plant = plant_node(true);
     let max_error_m = Cell::new(0.0f64);
-    let mut ctrl = Observed { node: controller_node(AlgorithmId::Bsmc, 3.0), after_frame: watch_error(&max_error_m) };
-    let (c, p) = run_led(&mut ctrl, &mut ctrl_tx, &mut plant, &mut plant_tx, std::future::pending()).await;
+    let mut ctrl = controller_node(AlgorithmId::Bsmc, 3.0);
+    let invalid = Cell::new(0u64);
+    let mut watch = watch_error(&max_error_m);
+    let on_event = |event: NodeEvent<ControlStep>| {
+        if let NodeEvent::InvalidFrame(_) = event {
+            invalid.set(invalid.get() + 1);
+        }
+        watch(event);
+    };
+    let (c, p) =
+        run_pair((&mut ctrl, &mut ctrl_tx, on_event), (&mut plant, &mut plant_tx, |_| {}), std::future::pending())
+            .await;
     p.unwrap();
     c.unwrap();
-    let frames = ctrl.node.stats().frames;
+    let frames = ctrl.stats().frames;
     let counts = plant_tx.counts();
     assert!(counts.dropped > 0 && counts.duplicated > 0 && counts.corrupted > 0, "{counts:?}");
     assert!(frames[FrameClass::BadCrc.index()] > 0, "{frames:?}");
     assert!(frames[FrameClass::RepeatedCounter.index()] > 0, "{frames:?}");
-    assert_eq!(ctrl.node.stats().steps, 3000, "the loop went on to the end");
+    assert_eq!(ctrl.stats().steps, 3000, "the loop went on to the end");
+    let rejected = frames.iter().sum::<u64>() - frames[FrameClass::Ok.index()] - frames[FrameClass::LostFrames.index()];
+    assert_eq!(invalid.get(), rejected, "one invalid-frame event per rejected frame");
     let max_error_m = max_error_m.get();
     assert!(max_error_m < 1.0e-3, "max |e| after 2 s = {:.3} mm", max_error_m * 1e3);
 }
@@ -115,7 +129,7 @@ async fn a_silent_peer_trips_each_watchdog_within_three_periods() {
     let started = tokio::time::Instant::now();
     let (seen, _) = tokio::join!(
         watch,
-        run_node(&mut ctrl, &mut ctrl_tx, tokio::time::sleep(std::time::Duration::from_millis(12)))
+        run_node(&mut ctrl, &mut ctrl_tx, tokio::time::sleep(std::time::Duration::from_millis(12)), |_| {})
     );
     let zero = seen
         .iter()

@@ -8,14 +8,13 @@
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
 
-use ehps_bus::{run_led, InProcessBus};
-use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-use ehps_control::scenario::ReferenceSpec;
-use ehps_control::ControllerConfig;
-use ehps_integration_tests::Observed;
-use ehps_plant::node::{PlantNode, PlantNodeConfig};
-use ehps_plant::{Model, Plant, PlantParams};
-use ehps_protocol::AlgorithmId;
+use ehps_algorithms::node::{ControlStep, ControllerNode, ControllerNodeConfig};
+use ehps_algorithms::scenario::ReferenceSpec;
+use ehps_algorithms::ControllerConfig;
+use ehps_bus::{run_pair, InProcessBus};
+use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
+use ehps_plant_model::{Model, Plant, PlantParams};
+use ehps_protocol::{AlgorithmId, NodeEvent};
 
 struct Counting;
 
@@ -52,7 +51,7 @@ fn the_loop_allocates_nothing_per_period() {
         let mut plant =
             PlantNode::new(plant, PlantNodeConfig { lockstep: true, ..PlantNodeConfig::default() }).unwrap();
         let config = ControllerNodeConfig { duration_s: Some(7.0), ..ControllerNodeConfig::default() };
-        let node = ControllerNode::new(
+        let mut ctrl = ControllerNode::new(
             algorithm,
             &ControllerConfig::default(),
             &PlantParams::default(),
@@ -63,22 +62,24 @@ fn the_loop_allocates_nothing_per_period() {
         .unwrap();
         let at = [1000u64, 6000];
         let mut marks = [0u64; 2];
-        let mut ctrl = Observed {
-            node,
-            after_frame: |n: &ControllerNode| {
+        let mut steps = 0u64;
+        let on_event = |event: NodeEvent<ControlStep>| {
+            if let NodeEvent::Step(_) = event {
+                steps += 1;
                 for i in 0..2 {
-                    if n.stats().steps == at[i] && marks[i] == 0 {
+                    if steps == at[i] && marks[i] == 0 {
                         marks[i] = ALLOCATIONS.load(Ordering::Relaxed);
                     }
                 }
-            },
+            }
         };
         runtime.block_on(async {
-            let (c, p) = run_led(&mut ctrl, &mut c_tx, &mut plant, &mut p_tx, std::future::pending()).await;
+            let (c, p) =
+                run_pair((&mut ctrl, &mut c_tx, on_event), (&mut plant, &mut p_tx, |_| {}), std::future::pending())
+                    .await;
             p.unwrap();
             c.unwrap();
         });
-        drop(ctrl);
         assert!(marks[0] > 0 && marks[1] > 0, "{marks:?}");
         let per_5000 = marks[1] - marks[0];
         assert_eq!(per_5000, 0, "{algorithm:?}: {per_5000} allocations over 5000 periods");

@@ -3,18 +3,18 @@
 
 use std::path::PathBuf;
 
-use ehps_cli::{load_or_default, read_input, usage};
-use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-use ehps_plant::PlantParams;
-use ehps_protocol::{AlgorithmId, CanIds, E2eReceiver, FrameClass};
+use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
+use ehps_cli::{load_or_default, read_input, usage, AlgorithmArg};
+use ehps_plant_model::PlantParams;
+use ehps_protocol::{CanIds, E2eReceiver, FrameClass};
 
-use crate::simulate::{load_gains, load_scenario, AlgorithmArg};
+use crate::simulate::{load_gains, load_scenario};
 
 /// Arguments of `controller run`.
 #[derive(Debug, clap::Args)]
 pub struct RunArgs {
     #[command(flatten)]
-    bus: ehps_bus::cli::BusArgs,
+    bus: ehps_cli::bus::BusArgs,
     /// Algorithm to run.
     #[arg(long, value_enum)]
     algorithm: AlgorithmArg,
@@ -37,13 +37,7 @@ pub struct RunArgs {
 
 /// `controller run`.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
-    let algorithm = match args.algorithm {
-        AlgorithmArg::Pid => AlgorithmId::Pid,
-        AlgorithmArg::Acpid => AlgorithmId::Acpid,
-        AlgorithmArg::Bsmc => AlgorithmId::Bsmc,
-        AlgorithmArg::Proposed => AlgorithmId::Proposed,
-        AlgorithmArg::All => return Err(usage("`controller run` takes one algorithm, not `all`")),
-    };
+    let algorithm = args.algorithm.one("controller run")?;
     let scenario = load_scenario(args.scenario.as_deref())?;
     let controllers = load_gains(args.gains.as_deref())?;
     let mut config: ControllerNodeConfig =
@@ -54,7 +48,6 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if args.duration.is_some() {
         config.duration_s = args.duration;
     }
-    let faults = args.bus.fault_config().map_err(usage)?;
     let mut node = ControllerNode::new(
         algorithm,
         &controllers,
@@ -65,13 +58,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     )
     .map_err(usage)?;
     tracing::info!(algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller");
-    let report = args.bus.run_until_signal(&mut node, faults).map_err(|e| match e {
-        ehps_bus::BusError::Open { .. } => usage(e.to_string()),
-        e => e.into(),
-    })?;
+    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();
-    let classes: Vec<String> =
-        FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), s.frames[c.index()])).collect();
     let q = |p| report.reaction.quantile_us(p).unwrap_or(f64::NAN);
     tracing::info!(
         steps = s.steps,
@@ -83,7 +71,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         reaction_p99_us = q(0.99),
         reaction_max_us = report.reaction.max_ns() as f64 / 1000.0,
         "stopped; sensors received: {}",
-        classes.join(" ")
+        FrameClass::summary(&s.frames)
     );
     Ok(())
 }
@@ -135,7 +123,6 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     }
     let total: u64 = counts.iter().sum();
-    let summary: Vec<String> = FrameClass::ALL.iter().map(|c| format!("{}={}", c.name(), counts[c.index()])).collect();
-    println!("frames={total} malformed_lines={malformed} {}", summary.join(" "));
+    println!("frames={total} malformed_lines={malformed} {}", FrameClass::summary(&counts));
     Ok(())
 }

@@ -6,42 +6,15 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use ehps_cli::{load_or_default, usage, CommonArgs};
-use ehps_control::scenario::{ReferenceSpec, Scenario};
-use ehps_control::study::{self, Metrics, StudySetup};
-use ehps_control::{ControllerConfig, Internals};
-use ehps_plant::PlantParams;
+use ehps_algorithms::scenario::{ReferenceSpec, Scenario};
+use ehps_algorithms::study::{self, Metrics, StudySetup};
+use ehps_algorithms::{ControllerConfig, Internals};
+use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
+use ehps_plant_model::PlantParams;
 use ehps_protocol::AlgorithmId;
 use serde::Serialize;
 
-use ehps_cli::plot::{figures, Series};
-
-/// Which algorithms to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum AlgorithmArg {
-    /// PID.
-    Pid,
-    /// Actor-critic PID.
-    Acpid,
-    /// Adaptive backstepping sliding mode (model-based).
-    Bsmc,
-    /// The paper's model-free BSM-RBF.
-    Proposed,
-    /// All four.
-    All,
-}
-
-impl AlgorithmArg {
-    fn algorithms(self) -> Vec<AlgorithmId> {
-        match self {
-            AlgorithmArg::Pid => vec![AlgorithmId::Pid],
-            AlgorithmArg::Acpid => vec![AlgorithmId::Acpid],
-            AlgorithmArg::Bsmc => vec![AlgorithmId::Bsmc],
-            AlgorithmArg::Proposed => vec![AlgorithmId::Proposed],
-            AlgorithmArg::All => AlgorithmId::ALL.to_vec(),
-        }
-    }
-}
+use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
 
 /// Arguments of `controller simulate`.
 #[derive(Debug, clap::Args)]
@@ -108,7 +81,7 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     let plant = load_or_default(args.plant.as_deref(), "plant parameters", PlantParams::from_toml)?;
     let controllers = load_gains(args.gains.as_deref())?;
     scenario.validate(plant.l_m).map_err(usage)?;
-    scenario.plant_steps_per_period(ehps_plant::DEFAULT_STEP_S).map_err(usage)?;
+    scenario.plant_steps_per_period().map_err(usage)?;
     Ok(StudySetup { plant, nominal: PlantParams::default(), controllers, scenario })
 }
 
@@ -133,8 +106,7 @@ fn run_one(
     let file = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
     let mut csv = BufWriter::new(file);
     let steps = (setup.scenario.duration_s * setup.scenario.rate_hz).round().max(1.0) as usize;
-    let decimate = (steps / 4000).max(1);
-    let mut points = Vec::with_capacity(steps / decimate + 1);
+    let mut points = Decimator::new(steps, 4000);
     let mut values = [0.0; 32];
     let mut header_written = false;
     let mut io_error: Option<std::io::Error> = None;
@@ -157,9 +129,7 @@ fn run_one(
             if let Err(e) = result {
                 io_error = Some(e);
             }
-            if points.len() * decimate <= (row.t_s * setup.scenario.rate_hz).round() as usize {
-                points.push([row.t_s, row.x_d_m, row.x_m, row.e_m]);
-            }
+            points.push(TrackingPoint { t_s: row.t_s, x_ref_m: row.x_d_m, x_m: row.x_m });
         },
         |fraction| bar.set_position((fraction * 100.0) as u64),
     )
@@ -171,7 +141,7 @@ fn run_one(
     }
     csv.flush().with_context(|| format!("cannot write {}", csv_path.display()))?;
     tracing::info!(algorithm = algorithm.name(), wall_time_s, "wrote {}", csv_path.display());
-    Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points }))
+    Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points: points.points }))
 }
 
 fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId]) -> String {

@@ -9,10 +9,10 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use ehps_bus::{InProcessBus, Transport};
-use ehps_gateway::telemetry::TelemetryConfig;
-use ehps_gateway::zconfig::loopback;
-use ehps_gateway::{run_gateway, GatewayConfig, GatewayCounters};
 use ehps_protocol::*;
+use ehps_telemetry::telemetry::TelemetryConfig;
+use ehps_telemetry::zconfig::loopback;
+use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 fn free_endpoint() -> String {
     let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
@@ -160,28 +160,35 @@ async fn a_full_queue_drops_and_counts_and_never_blocks_the_reader() {
 /// held up the bus while it started or stopped would cost more.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undisturbed() {
-    use ehps_control::node::{ControllerNode, ControllerNodeConfig};
-    use ehps_plant::node::{PlantNode, PlantNodeConfig};
+    use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
+    use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
     let bus = InProcessBus::new(4096);
     let (mut p_bus, mut c_bus) = (bus.endpoint(), bus.endpoint());
     let loop_thread = std::thread::spawn(move || {
-        let plant = ehps_plant::Plant::new(ehps_plant::Model::new(ehps_plant::PlantParams::default()).unwrap());
+        let plant = ehps_plant_model::Plant::new(
+            ehps_plant_model::Model::new(ehps_plant_model::PlantParams::default()).unwrap(),
+        );
         let mut plant =
             PlantNode::new(plant, PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() }).unwrap();
         let node_config =
             ControllerNodeConfig { duration_s: Some(3.0), watchdog_periods: 100, ..ControllerNodeConfig::default() };
         let mut ctrl = ControllerNode::new(
             AlgorithmId::Pid,
-            &ehps_control::ControllerConfig::default(),
-            &ehps_plant::PlantParams::default(),
-            ehps_control::scenario::ReferenceSpec::default(),
+            &ehps_algorithms::ControllerConfig::default(),
+            &ehps_plant_model::PlantParams::default(),
+            ehps_algorithms::scenario::ReferenceSpec::default(),
             node_config,
             1,
         )
         .unwrap();
         let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
         rt.block_on(async {
-            let (c, p) = ehps_bus::run_led(&mut ctrl, &mut c_bus, &mut plant, &mut p_bus, std::future::pending()).await;
+            let (c, p) = ehps_bus::run_pair(
+                (&mut ctrl, &mut c_bus, |_| {}),
+                (&mut plant, &mut p_bus, |_| {}),
+                std::future::pending(),
+            )
+            .await;
             p.unwrap();
             c.unwrap();
         });

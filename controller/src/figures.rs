@@ -6,12 +6,56 @@ use anyhow::{anyhow, Context};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
-/// A decimated series of one algorithm: (t, x_d, x, e) in s and m.
+/// One point of a tracking run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingPoint {
+    /// Time, s.
+    pub t_s: f64,
+    /// Reference position x_d, m.
+    pub x_ref_m: f64,
+    /// Measured position x, m.
+    pub x_m: f64,
+}
+
+impl TrackingPoint {
+    /// Tracking error x_d − x, m (the paper's Fig. 5).
+    pub fn error_m(&self) -> f64 {
+        self.x_ref_m - self.x_m
+    }
+}
+
+/// A decimated series of one algorithm.
 pub struct Series {
     /// Algorithm name.
     pub name: &'static str,
-    /// Points.
-    pub points: Vec<[f64; 4]>,
+    /// Points, in time order.
+    pub points: Vec<TrackingPoint>,
+}
+
+/// Keeps about `target` evenly spaced points of a run of `total` steps: push every step, keep
+/// every `decimate`-th.
+#[derive(Debug)]
+pub struct Decimator {
+    every: usize,
+    seen: usize,
+    /// The points kept.
+    pub points: Vec<TrackingPoint>,
+}
+
+impl Decimator {
+    /// About `target` points out of `total`.
+    pub fn new(total: usize, target: usize) -> Self {
+        let every = (total / target.max(1)).max(1);
+        Self { every, seen: 0, points: Vec::with_capacity(total / every + 1) }
+    }
+
+    /// Offers the next point.
+    pub fn push(&mut self, point: TrackingPoint) {
+        if self.seen % self.every == 0 {
+            self.points.push(point);
+        }
+        self.seen += 1;
+    }
 }
 
 const FONT_PATHS: &[&str] = &[
@@ -46,17 +90,17 @@ fn draw<DB: DrawingBackend>(
     y_label: &str,
     series: &[Series],
     reference: bool,
-    value: impl Fn(&[f64; 4]) -> f64,
+    value: impl Fn(&TrackingPoint) -> f64,
 ) -> anyhow::Result<()>
 where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(|e| anyhow!("{e}"))?;
-    let t_max = series.iter().flat_map(|s| s.points.last()).map(|p| p[0]).fold(0.0, f64::max).max(1e-3);
+    let t_max = series.iter().flat_map(|s| s.points.last()).map(|p| p.t_s).fold(0.0, f64::max).max(1e-3);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for s in series {
         for p in &s.points {
-            for v in [value(p), if reference { p[1] * 1e3 } else { value(p) }] {
+            for v in [value(p), if reference { p.x_ref_m * 1e3 } else { value(p) }] {
                 lo = lo.min(v);
                 hi = hi.max(v);
             }
@@ -83,7 +127,10 @@ where
     if reference {
         if let Some(first) = series.first() {
             chart
-                .draw_series(LineSeries::new(first.points.iter().map(|p| (p[0], p[1] * 1e3)), BLACK.stroke_width(2)))
+                .draw_series(LineSeries::new(
+                    first.points.iter().map(|p| (p.t_s, p.x_ref_m * 1e3)),
+                    BLACK.stroke_width(2),
+                ))
                 .map_err(|e| anyhow!("{e}"))?
                 .label("reference")
                 .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(2)));
@@ -92,7 +139,7 @@ where
     for (i, s) in series.iter().enumerate() {
         let c = colour(i);
         chart
-            .draw_series(LineSeries::new(s.points.iter().map(|p| (p[0], value(p))), c.stroke_width(1)))
+            .draw_series(LineSeries::new(s.points.iter().map(|p| (p.t_s, value(p))), c.stroke_width(1)))
             .map_err(|e| anyhow!("{e}"))?
             .label(s.name)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
@@ -116,7 +163,7 @@ fn both(
     y: &str,
     series: &[Series],
     reference: bool,
-    value: impl Fn(&[f64; 4]) -> f64 + Copy,
+    value: impl Fn(&TrackingPoint) -> f64 + Copy,
 ) -> anyhow::Result<()> {
     let png = dir.join(format!("{stem}.png"));
     draw(BitMapBackend::new(&png, (1200, 600)).into_drawing_area(), title, y, series, reference, value)
@@ -130,6 +177,6 @@ fn both(
 /// The tracking chart (Fig. 4: x_d in black and x, in mm) and the error chart (Fig. 5: x_d − x in mm).
 pub fn figures(dir: &Path, series: &[Series]) -> anyhow::Result<()> {
     ensure_font()?;
-    both(dir, "tracking", "Tracking performance (Fig. 4)", "position x [mm]", series, true, |p| p[2] * 1e3)?;
-    both(dir, "error", "Tracking error x_d - x (Fig. 5)", "error [mm]", series, false, |p| p[3] * 1e3)
+    both(dir, "tracking", "Tracking performance (Fig. 4)", "position x [mm]", series, true, |p| p.x_m * 1e3)?;
+    both(dir, "error", "Tracking error x_d - x (Fig. 5)", "error [mm]", series, false, |p| p.error_m() * 1e3)
 }

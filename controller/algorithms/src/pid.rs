@@ -4,7 +4,8 @@
 use ehps_protocol::GainPair;
 use serde::{Deserialize, Serialize};
 
-use crate::types::{saturate, ControlInput, Internals};
+use crate::types::{ControlInput, Internals};
+use ehps_plant_model::saturate;
 
 /// PID gains and limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

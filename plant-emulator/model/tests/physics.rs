@@ -1,7 +1,7 @@
 //! The plant against what the physics says it must do.
 #![allow(clippy::unwrap_used)]
 
-use ehps_plant::{Model, Plant, PlantParams, PlantState, DEFAULT_STEP_S};
+use ehps_plant_model::{Model, Plant, PlantParams, PlantState, DEFAULT_STEP_S};
 
 fn plant() -> Plant {
     Plant::new(Model::new(PlantParams::default()).unwrap())

@@ -24,7 +24,7 @@
 //! dF̂/dt = −γ_F·s cancels the load's term in dV/dt, and x3d uses f2 with F̂ in place of F_ext.
 //! `gamma_load = 0` gives the paper's design exactly.
 
-use ehps_plant::{Model, PlantParams};
+use ehps_plant_model::{Model, PlantParams};
 use ehps_protocol::GainPair;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
@@ -33,7 +33,8 @@ use serde::{Deserialize, Serialize};
 use crate::acnn::{Acnn, AcnnConfig, AcnnStep};
 use crate::levant::{Levant, LevantConfig};
 use crate::rbf::RbfApproximator;
-use crate::types::{saturate, ControlInput, Internals};
+use crate::types::{ControlInput, Internals};
+use ehps_plant_model::saturate;
 
 /// Backstepping gains (Table 2) and limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

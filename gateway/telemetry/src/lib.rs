@@ -16,3 +16,8 @@ pub mod zconfig;
 
 pub use error::GatewayError;
 pub use gateway::{run_gateway, GatewayConfig, GatewayCounters};
+
+/// The bus load (0..1) in a `bus` sample's JSON payload, if it carries one.
+pub fn read_bus_load(payload: &[u8]) -> Option<f64> {
+    serde_json::from_slice::<serde_json::Value>(payload).ok().and_then(|v| v["bus_load"].as_f64())
+}

@@ -4,9 +4,34 @@
 use nalgebra::Vector4;
 
 use crate::model::{Model, PlantState};
+use crate::PlantError;
 
 /// The step of the specification, 0.1 ms.
 pub const DEFAULT_STEP_S: f64 = 1.0e-4;
+
+/// Plant steps of [`DEFAULT_STEP_S`] per control period at `rate_hz`: the rate must divide
+/// 10 kHz by a whole number, so that every period is a whole number of steps.
+pub fn steps_per_period(rate_hz: f64) -> Result<usize, PlantError> {
+    let n = 1.0 / (rate_hz * DEFAULT_STEP_S);
+    if !(rate_hz.is_finite() && rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
+        return Err(PlantError::InvalidParameter {
+            name: "rate_hz",
+            value: rate_hz,
+            rule: "must divide 10000 Hz (the plant's 0.1 ms step) by a whole number",
+        });
+    }
+    Ok(n.round() as usize)
+}
+
+/// Saturates a command at ±`u_max_v`, as the pump driver does; NaN becomes 0 (a stopped pump is
+/// the safe value).
+pub fn saturate(u_v: f64, u_max_v: f64) -> f64 {
+    if u_v.is_nan() {
+        0.0
+    } else {
+        u_v.clamp(-u_max_v, u_max_v)
+    }
+}
 
 /// One classic RK4 step of dy/dt = f(y) from `y` over `h`.
 pub fn rk4_step(f: impl Fn(&Vector4<f64>) -> Vector4<f64>, y: &Vector4<f64>, h: f64) -> Vector4<f64> {
@@ -23,19 +48,18 @@ pub struct Plant {
     model: Model,
     state: PlantState,
     t_s: f64,
-    steps: u64,
 }
 
 impl Plant {
     /// A plant at the model's initial state and t = 0.
     pub fn new(model: Model) -> Self {
         let state = model.initial_state();
-        Self { model, state, t_s: 0.0, steps: 0 }
+        Self { model, state, t_s: 0.0 }
     }
 
     /// A plant starting from a given state.
     pub fn with_state(model: Model, state: PlantState) -> Self {
-        Self { model, state, t_s: 0.0, steps: 0 }
+        Self { model, state, t_s: 0.0 }
     }
 
     /// The model.
@@ -53,19 +77,9 @@ impl Plant {
         self.t_s
     }
 
-    /// Number of steps taken.
-    pub fn steps(&self) -> u64 {
-        self.steps
-    }
-
     /// Saturates a command at ±u_max, as the pump driver does.
     pub fn saturate(&self, u_v: f64) -> f64 {
-        let u_max = self.model.params.u_max_v;
-        if u_v.is_nan() {
-            0.0
-        } else {
-            u_v.clamp(-u_max, u_max)
-        }
+        saturate(u_v, self.model.params.u_max_v)
     }
 
     /// Advances one step of `h_s` with `u_v` (saturated here) held over the step and external
@@ -83,7 +97,6 @@ impl Plant {
             y[1] = y[1].min(0.0);
         }
         self.state = PlantState::from_vector(&y);
-        self.steps += 1;
         self.t_s += h_s;
         self.state
     }

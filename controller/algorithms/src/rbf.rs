@@ -152,7 +152,7 @@ impl RbfApproximator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ehps_plant::{Model, PlantParams};
+    use ehps_plant_model::{Model, PlantParams};
 
     #[test]
     fn kernels_are_a_partition_of_unity() {

@@ -8,18 +8,21 @@
 //! sends zero speed with `Enable` = 0 (once per period while it lasts) and reports
 //! `SENSORS_TIMEOUT` in `Status`; the next valid frame resumes the loop. Invalid frames are
 //! counted by class and dropped.
+//!
+//! Events ([`Node::poll_event`]): every control step ([`ControlStep`], with the algorithm's
+//! output), every state change, bus trouble and every invalid `Sensors` frame by class.
 
-use ehps_plant::PlantParams;
+use ehps_plant_model::PlantParams;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
-    AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eReceiver, E2eSender, FrameClass, Message, MessageKind, Node,
-    NodeId, NodeState, PumpCommand, Status,
+    AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eReceiver, E2eSender, EventQueue, FrameClass, Message,
+    MessageKind, Node, NodeEvent, NodeId, NodeState, PumpCommand, StatusReporter,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::algorithms::{AnyController, AnyOutput, ControllerConfig};
 use crate::scenario::ReferenceSpec;
-use crate::types::{ControlInput, Internals};
+use crate::types::{ControlInput, Internals, Reference};
 use crate::ControlError;
 
 /// Settings of the controller node.
@@ -68,6 +71,30 @@ pub struct ControllerStats {
     pub timeouts: u64,
 }
 
+/// One control step as the node took it: what it measured, the reference, and the algorithm's
+/// output with its internals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlStep {
+    /// Control time at the start of the step, s.
+    pub t_s: f64,
+    /// The step's input: measured signals and the reference.
+    pub input: ControlInput,
+    /// The algorithm's output.
+    pub output: AnyOutput,
+    /// The pump speed sent, rad/s.
+    pub speed_rad_s: f64,
+}
+
+impl ControlStep {
+    /// The reference at this step.
+    pub fn reference(&self) -> &Reference {
+        &self.input.reference
+    }
+}
+
+/// Events held for the runner; a few per call at most, so this is room to spare.
+const EVENT_CAPACITY: usize = 64;
+
 /// The controller node.
 #[derive(Debug)]
 pub struct ControllerNode {
@@ -80,15 +107,13 @@ pub struct ControllerNode {
     rx: E2eReceiver,
     period_s: f64,
     period_us: u64,
-    state: NodeState,
-    faults: u16,
-    bus_trouble: bool,
-    last_sensors_us: Option<u64>,
+    status: StatusReporter,
+    events: EventQueue<ControlStep>,
     next_status_us: u64,
     next_timeout_us: Option<u64>,
     next_diag_step: u64,
     diag_every: u64,
-    last: Option<(AnyOutput, f64)>,
+    last: Option<ControlStep>,
     finished: bool,
     lockstep: bool,
     stats: ControllerStats,
@@ -126,6 +151,7 @@ impl ControllerNode {
             crate::error::require_positive("node", &[("duration_s", d)])?;
         }
         config.ids.validate().map_err(|e| ControlError::Config(e.to_string()))?;
+        reference.check_loaded()?;
         let period_s = 1.0 / config.rate_hz;
         Ok(Self {
             controller: AnyController::new(algorithm, controllers, nominal, seed)?,
@@ -136,10 +162,8 @@ impl ControllerNode {
             rx: E2eReceiver::new(config.ids.clone()),
             period_s,
             period_us: (period_s * 1e6).round() as u64,
-            state: NodeState::Init,
-            faults: 0,
-            bus_trouble: false,
-            last_sensors_us: None,
+            status: StatusReporter::new(NodeId::Controller, fault::INVALID_FRAMES),
+            events: EventQueue::new(EVENT_CAPACITY),
             next_status_us: 0,
             next_timeout_us: None,
             next_diag_step: 0,
@@ -159,7 +183,12 @@ impl ControllerNode {
 
     /// The state reported in `Status`.
     pub fn state(&self) -> NodeState {
-        self.state
+        self.status.state()
+    }
+
+    /// Events lost because nobody drained them (see [`EventQueue`]).
+    pub fn events_dropped(&self) -> u64 {
+        self.events.dropped()
     }
 
     /// Control time so far, s.
@@ -167,8 +196,8 @@ impl ControllerNode {
         self.stats.steps as f64 * self.period_s
     }
 
-    /// The last step's output and its reference position.
-    pub fn last_output(&self) -> Option<&(AnyOutput, f64)> {
+    /// The last control step.
+    pub fn last_step(&self) -> Option<&ControlStep> {
         self.last.as_ref()
     }
 
@@ -176,6 +205,13 @@ impl ControllerNode {
         // Commands are saturated and diagnostics clamped before encoding, so this cannot fail.
         if let Ok(frame) = self.tx.encode(&message) {
             out.push(frame);
+        }
+    }
+
+    fn set_state(&mut self, to: NodeState) {
+        if self.status.set_state(to, &mut self.events) {
+            // a state change is reported at once, not at the next 10 Hz status
+            self.next_status_us = 0;
         }
     }
 
@@ -192,12 +228,8 @@ impl ControllerNode {
     }
 
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
-        let mut fault_code = self.faults;
-        if self.bus_trouble {
-            fault_code |= fault::BUS_ERROR;
-        }
-        self.push(Message::Status(Status { node: NodeId::Controller, state: self.state, fault_code }), out);
-        self.faults &= !fault::INVALID_FRAMES;
+        let status = self.status.status();
+        self.push(Message::Status(status), out);
     }
 
     fn send_diag(&mut self, output: &AnyOutput, x_ref_m: f64, out: &mut Vec<CanFrame>) {
@@ -208,28 +240,25 @@ impl ControllerNode {
             sliding_surface_m_s: output.sliding_surface(),
         };
         self.push(Message::ControllerDiag(diag.saturated()), out);
-        let finite = |g: ehps_protocol::GainPair| ehps_protocol::GainPair {
-            k: if g.k.is_finite() { g.k.clamp(-1e12, 1e12) } else { 0.0 },
-            eta: if g.eta.is_finite() { g.eta.clamp(-1e12, 1e12) } else { 0.0 },
-        };
-        self.push(Message::OuterGains(finite(output.outer_gains())), out);
-        self.push(Message::InnerGains(finite(output.inner_gains())), out);
+        self.push(Message::OuterGains(output.outer_gains().saturated()), out);
+        self.push(Message::InnerGains(output.inner_gains().saturated()), out);
     }
 
     fn control_step(&mut self, now_us: u64, x_m: f64, p1_pa: f64, p2_pa: f64, out: &mut Vec<CanFrame>) {
-        let t = self.control_time_s();
-        let reference = self.reference.at(t);
-        let output = self.controller.step(&ControlInput { x_m, p1_pa, p2_pa, reference }, self.period_s);
-        let speed = (output.u_v() * self.k_dr).clamp(-500.0, 500.0);
-        self.push(Message::PumpCommand(PumpCommand { speed_rad_s: speed, enable: true }), out);
+        let t_s = self.control_time_s();
+        let input = ControlInput { x_m, p1_pa, p2_pa, reference: self.reference.at(t_s) };
+        let output = self.controller.step(&input, self.period_s);
+        let command = PumpCommand { speed_rad_s: output.u_v() * self.k_dr, enable: true }.saturated();
+        self.push(Message::PumpCommand(command), out);
         self.stats.steps += 1;
-        self.last_sensors_us = Some(now_us);
         self.next_timeout_us = Some(now_us + self.watchdog_us());
         if self.stats.steps >= self.next_diag_step {
             self.next_diag_step = self.stats.steps + self.diag_every;
-            self.send_diag(&output, reference.x_m, out);
+            self.send_diag(&output, input.reference.x_m, out);
         }
-        self.last = Some((output, reference.x_m));
+        let step = ControlStep { t_s, input, output, speed_rad_s: command.speed_rad_s };
+        self.events.push(NodeEvent::Step(step));
+        self.last = Some(step);
         if let Some(d) = self.config.duration_s {
             if self.control_time_s() >= d - 1e-9 {
                 self.finished = true;
@@ -240,6 +269,8 @@ impl ControllerNode {
 }
 
 impl Node for ControllerNode {
+    type Step = ControlStep;
+
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
         if self.finished {
             return;
@@ -255,31 +286,31 @@ impl Node for ControllerNode {
             Some(_) => return,
         }
         let result = self.rx.check(frame);
-        self.stats.frames[FrameClass::of(&result).index()] += 1;
+        let class = FrameClass::of(&result);
+        self.stats.frames[class.index()] += 1;
         match result {
             Ok(checked) => {
                 if let Message::Sensors(s) = checked.message {
-                    if self.state != NodeState::Running {
-                        self.state = NodeState::Running;
-                        self.faults &= !fault::SENSORS_TIMEOUT;
-                    }
+                    self.set_state(NodeState::Running);
+                    self.status.clear(fault::SENSORS_TIMEOUT);
                     self.control_step(now_us, s.x_m, s.p1_pa, s.p2_pa, out);
                 }
             }
-            Err(_) => self.faults |= fault::INVALID_FRAMES,
+            Err(_) => {
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(class));
+            }
         }
     }
 
     fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if let Some(deadline) = self.next_timeout_us {
             if now_us >= deadline {
-                if self.state != NodeState::Fault {
+                if self.state() != NodeState::Fault {
                     self.stats.timeouts += 1;
-                    // a state change is reported at once, not at the next 10 Hz status
-                    self.next_status_us = 0;
                 }
-                self.state = NodeState::Fault;
-                self.faults |= fault::SENSORS_TIMEOUT;
+                self.set_state(NodeState::Fault);
+                self.status.raise(fault::SENSORS_TIMEOUT);
                 self.zero_command(out);
                 self.next_timeout_us = Some(now_us + self.period_us);
             }
@@ -299,7 +330,7 @@ impl Node for ControllerNode {
     }
 
     fn on_shutdown(&mut self, _now_us: u64, out: &mut Vec<CanFrame>) {
-        self.state = NodeState::SafeStop;
+        self.set_state(NodeState::SafeStop);
         if !self.finished {
             // a finished run has sent its zero command already
             self.zero_command(out);
@@ -308,7 +339,12 @@ impl Node for ControllerNode {
     }
 
     fn on_bus_trouble(&mut self, recovered: bool) {
-        self.bus_trouble = !recovered;
+        self.status.bus_trouble(recovered, &mut self.events);
+        self.next_status_us = 0;
+    }
+
+    fn poll_event(&mut self) -> Option<NodeEvent<ControlStep>> {
+        self.events.pop()
     }
 }
 

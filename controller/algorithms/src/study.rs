@@ -2,7 +2,7 @@
 //! sampled at the scenario's rate with the command held between samples, all on a virtual clock.
 //! No bus in between, no clock read: the binary measures wall time.
 
-use ehps_plant::{Model, Plant, PlantParams, SensorModel, DEFAULT_STEP_S};
+use ehps_plant_model::{Model, Plant, PlantParams, SensorModel, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
 
@@ -128,7 +128,7 @@ pub fn run(
     let scenario = &setup.scenario;
     let model = Model::new(setup.plant.clone()).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
     scenario.validate(setup.plant.l_m)?;
-    let per_period = scenario.plant_steps_per_period(DEFAULT_STEP_S)?;
+    let per_period = scenario.plant_steps_per_period()?;
     let dt = per_period as f64 * DEFAULT_STEP_S;
     let steps = (scenario.duration_s / dt).round() as u64;
     let mut plant = Plant::new(model);

@@ -1,7 +1,7 @@
 //! The four algorithms behind one enum, built from one configuration, so the study, the bus loop
 //! and the benchmarks run any of them the same way without allocating per step.
 
-use ehps_plant::{Model, PlantParams};
+use ehps_plant_model::{Model, PlantParams};
 use ehps_protocol::{AlgorithmId, GainPair};
 use serde::{Deserialize, Serialize};
 

@@ -22,7 +22,7 @@ mod params;
 mod sensor;
 
 pub use error::PlantError;
-pub use integrator::{rk4_step, Plant, DEFAULT_STEP_S};
+pub use integrator::{rk4_step, saturate, steps_per_period, Plant, DEFAULT_STEP_S};
 pub use model::{ChamberTerms, Model, PlantState};
 pub use params::PlantParams;
 pub use sensor::{SensorConfig, SensorModel};

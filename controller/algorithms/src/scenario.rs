@@ -2,7 +2,7 @@
 //! external load, from TOML. The default is the paper's: x_d = 0.25 + 0.15·sin(π·t/5) m for 20 s
 //! at 10 kHz, ideal sensors, no load.
 
-use ehps_plant::SensorConfig;
+use ehps_plant_model::SensorConfig;
 use serde::{Deserialize, Serialize};
 
 use crate::types::Reference;
@@ -85,7 +85,20 @@ impl ReferenceSpec {
                 let slope = (b.1 - a.1) / (b.0 - a.0);
                 Reference { x_m: a.1 + slope * (t_s - a.0), v_m_s: slope, ..Reference::default() }
             }
+            // never stepped: everything that steps a reference refuses an unloaded CSV first
+            // (`check_loaded`)
             ReferenceSpec::Csv { .. } => Reference::default(),
+        }
+    }
+
+    /// A CSV reference whose file was not read (the binary reads it into a
+    /// [`ReferenceSpec::Table`]) is an error: there is nothing to track.
+    pub fn check_loaded(&self) -> Result<(), ControlError> {
+        match self {
+            ReferenceSpec::Csv { path } => {
+                Err(ControlError::Scenario(format!("reference CSV {} was not loaded", path.display())))
+            }
+            _ => Ok(()),
         }
     }
 
@@ -213,16 +226,8 @@ impl Scenario {
     }
 
     /// Plant steps (0.1 ms each) per control period; fails unless the rate divides 10 kHz.
-    pub fn plant_steps_per_period(&self, plant_step_s: f64) -> Result<usize, ControlError> {
-        let n = 1.0 / (self.rate_hz * plant_step_s);
-        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
-            return Err(ControlError::Scenario(format!(
-                "rate_hz = {} must divide {} Hz (the plant's 0.1 ms step) by a whole number",
-                self.rate_hz,
-                1.0 / plant_step_s
-            )));
-        }
-        Ok(n.round() as usize)
+    pub fn plant_steps_per_period(&self) -> Result<usize, ControlError> {
+        ehps_plant_model::steps_per_period(self.rate_hz).map_err(|e| ControlError::Scenario(e.to_string()))
     }
 
     /// Checks the scenario against a plant of stroke `stroke_m`.
@@ -235,9 +240,7 @@ impl Scenario {
                 return Err(ControlError::Scenario(format!("reference.period_s = {period_s} must be > 0")));
             }
         }
-        if let ReferenceSpec::Csv { path } = &self.reference {
-            return Err(ControlError::Scenario(format!("reference CSV {} was not loaded", path.display())));
-        }
+        self.reference.check_loaded()?;
         let (lo, hi) = self.reference.bounds();
         if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
             return Err(ControlError::Scenario(format!(
@@ -264,7 +267,7 @@ mod tests {
         assert!((r.x_m - 0.40).abs() < 1e-12); // sin(π/2) at t = 2.5 s
         assert!(r.v_m_s.abs() < 1e-12);
         assert!((s.reference.at(0.0).v_m_s - 0.15 * std::f64::consts::PI / 5.0).abs() < 1e-12);
-        assert_eq!(s.plant_steps_per_period(1e-4).unwrap(), 1);
+        assert_eq!(s.plant_steps_per_period().unwrap(), 1);
         assert!(s.validate(0.5).is_ok());
     }
 
@@ -274,13 +277,13 @@ mod tests {
             "duration_s = 5.0\nrate_hz = 1000.0\n[reference]\nkind = \"steps\"\ninitial_m = 0.2\nsteps = [{ t_s = 1.0, value = 0.3 }]\n[load]\nkind = \"constant\"\nf_ext_n = 300.0\n",
         )
         .unwrap();
-        assert_eq!(s.plant_steps_per_period(1e-4).unwrap(), 10);
+        assert_eq!(s.plant_steps_per_period().unwrap(), 10);
         assert_eq!(s.reference.at(0.5).x_m, 0.2);
         assert_eq!(s.reference.at(1.5).x_m, 0.3);
         assert_eq!(s.load.at(3.0, 0.0), 300.0);
         assert!(Scenario::from_toml("duraton_s = 1.0").unwrap_err().to_string().contains("duraton_s"));
         let bad_rate = Scenario { rate_hz: 3000.0, ..Scenario::default() };
-        assert!(bad_rate.plant_steps_per_period(1e-4).is_err());
+        assert!(bad_rate.plant_steps_per_period().is_err());
         let outside = Scenario {
             reference: ReferenceSpec::Sine { offset_m: 0.4, amplitude_m: 0.2, period_s: 1.0 },
             ..Scenario::default()

@@ -3,8 +3,8 @@
 //! the figures near what this implementation measured (README table), so a silent degradation fails.
 #![allow(clippy::unwrap_used)]
 
-use ehps_control::study::{run, Metrics, StudySetup};
-use ehps_plant::PlantParams;
+use ehps_algorithms::study::{run, Metrics, StudySetup};
+use ehps_plant_model::PlantParams;
 use ehps_protocol::AlgorithmId;
 
 const MM: f64 = 1e-3;
@@ -130,7 +130,7 @@ fn the_model_based_bsmc_keeps_its_nominal_model_and_loses_to_the_proposed_when_m
 
 #[test]
 fn an_unknown_load_step_is_rejected_by_the_load_estimate() {
-    use ehps_control::scenario::{LoadProfile, TimedValue};
+    use ehps_algorithms::scenario::{LoadProfile, TimedValue};
     let mut s = StudySetup::paper();
     s.scenario.duration_s = 12.0;
     s.scenario.load = LoadProfile::Steps { initial_n: 0.0, steps: vec![TimedValue { t_s: 5.0, value: 1000.0 }] };

@@ -54,12 +54,3 @@ pub trait Internals {
     /// The internal signals, in `column_names` order, into `out` (same length).
     fn write_values(&self, out: &mut [f64]);
 }
-
-/// Saturates a command at ±u_max; NaN becomes 0 (a stopped pump is the safe value).
-pub fn saturate(u_v: f64, u_max_v: f64) -> f64 {
-    if u_v.is_nan() {
-        0.0
-    } else {
-        u_v.clamp(-u_max_v, u_max_v)
-    }
-}

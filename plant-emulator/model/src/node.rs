@@ -11,14 +11,18 @@
 //! unanswered re-sends of `Sensors` (lock-step, one every `lockstep_timeout_s`) without a valid
 //! command put the node in safe stop: the pump speed ramps to zero over `ramp_time_s` while the
 //! model keeps running in real time. A valid command resumes.
+//!
+//! Events ([`Node::poll_event`]): every period integrated ([`PlantPeriod`]), every state change,
+//! bus trouble and every invalid `PumpCommand` frame by class.
 
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
-    CanFrame, CanIds, E2eReceiver, E2eSender, FrameClass, Message, Node, NodeId, NodeState, PumpCommand, Status, Sync,
+    CanFrame, CanIds, E2eReceiver, E2eSender, EventQueue, FrameClass, Message, Node, NodeEvent, NodeId, NodeState,
+    PumpCommand, StatusReporter, Sync,
 };
 use serde::{Deserialize, Serialize};
 
-use crate::{Plant, PlantError, SensorConfig, SensorModel, DEFAULT_STEP_S};
+use crate::{steps_per_period, Plant, PlantError, PlantState, SensorConfig, SensorModel, DEFAULT_STEP_S};
 
 /// Settings of the plant node.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -72,6 +76,21 @@ pub struct PlantStats {
     pub safe_stops: u64,
 }
 
+/// One period as the plant integrated it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PlantPeriod {
+    /// Simulated time at the end of the period, s.
+    pub t_s: f64,
+    /// The true state at the end of the period (the sensors see it with noise and quantisation).
+    pub state: PlantState,
+    /// The pump speed applied over the period, rad/s.
+    pub speed_rad_s: f64,
+}
+
+/// Events held for the runner; a few per call at most (a lock-step catch-up integrates
+/// `lockstep_timeout_s × rate_hz` periods in one call, and the oldest are dropped then).
+const EVENT_CAPACITY: usize = 64;
+
 /// The plant node.
 #[derive(Debug)]
 pub struct PlantNode {
@@ -84,9 +103,8 @@ pub struct PlantNode {
     period_us: u64,
     speed_rad_s: f64,
     commanded_rad_s: f64,
-    state: NodeState,
-    faults: u16,
-    bus_trouble: bool,
+    status: StatusReporter,
+    events: EventQueue<PlantPeriod>,
     last_command_us: Option<u64>,
     unanswered: u32,
     next_period_us: u64,
@@ -100,14 +118,7 @@ pub struct PlantNode {
 impl PlantNode {
     /// A node around `plant`; fails when the rate does not divide 10 kHz or a setting is not usable.
     pub fn new(plant: Plant, config: PlantNodeConfig) -> Result<Self, PlantError> {
-        let n = 1.0 / (config.rate_hz * DEFAULT_STEP_S);
-        if !(config.rate_hz.is_finite() && config.rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
-            return Err(PlantError::InvalidParameter {
-                name: "rate_hz",
-                value: config.rate_hz,
-                rule: "must divide 10000 Hz by a whole number",
-            });
-        }
+        let steps_per_period = steps_per_period(config.rate_hz)?;
         for (name, value) in [
             ("lockstep_timeout_s", config.lockstep_timeout_s),
             ("ramp_time_s", config.ramp_time_s),
@@ -121,7 +132,6 @@ impl PlantNode {
             return Err(PlantError::InvalidParameter { name: "watchdog_periods", value: 0.0, rule: "must be >= 1" });
         }
         config.ids.validate().map_err(|e| PlantError::Config(e.to_string()))?;
-        let steps_per_period = n.round() as usize;
         Ok(Self {
             sensors: SensorModel::new(config.sensors.clone())?,
             tx: E2eSender::new(config.ids.clone()),
@@ -131,9 +141,8 @@ impl PlantNode {
             plant,
             speed_rad_s: 0.0,
             commanded_rad_s: 0.0,
-            state: NodeState::Init,
-            faults: 0,
-            bus_trouble: false,
+            status: StatusReporter::new(NodeId::Plant, fault::INVALID_FRAMES | fault::OVERRUN),
+            events: EventQueue::new(EVENT_CAPACITY),
             last_command_us: None,
             unanswered: 0,
             next_period_us: 0,
@@ -158,7 +167,12 @@ impl PlantNode {
 
     /// The state reported in `Status`.
     pub fn state(&self) -> NodeState {
-        self.state
+        self.status.state()
+    }
+
+    /// Events lost because nobody drained them (see [`EventQueue`]).
+    pub fn events_dropped(&self) -> u64 {
+        self.events.dropped()
     }
 
     /// The pump speed applied now, rad/s.
@@ -177,7 +191,7 @@ impl PlantNode {
     /// the measurement.
     fn advance(&mut self, out: &mut Vec<CanFrame>) {
         let period_s = self.steps_per_period as f64 * DEFAULT_STEP_S;
-        if self.state == NodeState::SafeStop {
+        if self.state() == NodeState::SafeStop {
             let k_dr = self.plant.model().params.k_dr_rad_s_per_v;
             let max_step = self.plant.model().params.u_max_v * k_dr * period_s / self.config.ramp_time_s;
             self.speed_rad_s -= self.speed_rad_s.clamp(-max_step, max_step);
@@ -190,6 +204,8 @@ impl PlantNode {
             self.plant.step(u_v, f_ext, DEFAULT_STEP_S);
         }
         self.stats.periods += 1;
+        let period = PlantPeriod { t_s: self.plant.time_s(), state: self.plant.state(), speed_rad_s: self.speed_rad_s };
+        self.events.push(NodeEvent::Step(period));
         self.send_sensors(out);
     }
 
@@ -211,23 +227,23 @@ impl PlantNode {
     }
 
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
-        let mut fault_code = self.faults;
-        if self.bus_trouble {
-            fault_code |= fault::BUS_ERROR;
-        }
-        let status = Status { node: NodeId::Plant, state: self.state, fault_code };
+        let status = self.status.status();
         self.push(Message::Status(status), out);
-        // invalid-frame and overrun bits report "since the last status"
-        self.faults &= !(fault::INVALID_FRAMES | fault::OVERRUN);
+    }
+
+    fn set_state(&mut self, to: NodeState) -> bool {
+        let changed = self.status.set_state(to, &mut self.events);
+        if changed {
+            // a state change is reported at once, not at the next 10 Hz status
+            self.next_status_us = 0;
+        }
+        changed
     }
 
     fn enter_safe_stop(&mut self) {
-        if self.state != NodeState::SafeStop {
-            self.state = NodeState::SafeStop;
-            self.faults |= fault::COMMAND_TIMEOUT;
+        if self.set_state(NodeState::SafeStop) {
+            self.status.raise(fault::COMMAND_TIMEOUT);
             self.stats.safe_stops += 1;
-            // a state change is reported at once, not at the next 10 Hz status
-            self.next_status_us = 0;
         }
     }
 
@@ -246,6 +262,8 @@ impl PlantNode {
 }
 
 impl Node for PlantNode {
+    type Step = PlantPeriod;
+
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
         // Only commands are for the plant; other frames on the bus (its own, diagnostics,
         // the controller's status) are someone else's.
@@ -261,7 +279,8 @@ impl Node for PlantNode {
                 _ => return,
             },
             Err(_) => {
-                self.faults |= fault::INVALID_FRAMES;
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(class));
                 return;
             }
         };
@@ -270,9 +289,9 @@ impl Node for PlantNode {
         self.stats.commands += 1;
         self.last_command_us = Some(now_us);
         self.unanswered = 0;
-        if matches!(self.state, NodeState::Init | NodeState::SafeStop) {
-            self.state = NodeState::Running;
-            self.faults &= !fault::COMMAND_TIMEOUT;
+        if matches!(self.state(), NodeState::Init | NodeState::SafeStop) {
+            self.set_state(NodeState::Running);
+            self.status.clear(fault::COMMAND_TIMEOUT);
         }
         if self.config.lockstep {
             if !self.started {
@@ -294,7 +313,7 @@ impl Node for PlantNode {
                 if self.last_command_us.is_some() {
                     self.unanswered += 1;
                 }
-                if self.unanswered >= self.config.watchdog_periods || self.state == NodeState::SafeStop {
+                if self.unanswered >= self.config.watchdog_periods || self.state() == NodeState::SafeStop {
                     // no controller: keep the model running (in real time) while the pump ramps down
                     self.enter_safe_stop();
                     let periods = (self.config.lockstep_timeout_s * self.config.rate_hz).round().max(1.0) as u64;
@@ -316,7 +335,7 @@ impl Node for PlantNode {
                     let behind = (now_us - self.next_period_us) / self.period_us;
                     self.next_period_us += behind * self.period_us;
                     self.stats.overruns += 1;
-                    self.faults |= fault::OVERRUN;
+                    self.status.raise(fault::OVERRUN);
                 }
                 if let Some(last) = self.last_command_us {
                     if now_us.saturating_sub(last) > u64::from(self.config.watchdog_periods) * self.period_us {
@@ -342,12 +361,17 @@ impl Node for PlantNode {
     }
 
     fn on_shutdown(&mut self, _now_us: u64, out: &mut Vec<CanFrame>) {
-        self.state = NodeState::SafeStop;
+        self.set_state(NodeState::SafeStop);
         self.send_status(out);
     }
 
     fn on_bus_trouble(&mut self, recovered: bool) {
-        self.bus_trouble = !recovered;
+        self.status.bus_trouble(recovered, &mut self.events);
+        self.next_status_us = 0;
+    }
+
+    fn poll_event(&mut self) -> Option<NodeEvent<PlantPeriod>> {
+        self.events.pop()
     }
 }
 

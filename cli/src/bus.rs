@@ -1,0 +1,109 @@
+//! The bus arguments every bus-facing binary flattens in, opening the transport they describe, and
+//! running a node on it until a signal.
+
+use std::path::PathBuf;
+
+use ehps_bus::{run_node, AnyTransport, BusError, FaultConfig, FaultInjector, Recorder, RunReport, SocketCan};
+use ehps_protocol::Node;
+
+use crate::usage;
+
+/// The transport stack the binaries use: recording around fault injection around the bus.
+pub type RigTransport = Recorder<FaultInjector<AnyTransport>>;
+
+/// Where the node talks and what is done to the traffic.
+#[derive(Debug, Clone, clap::Args)]
+pub struct BusArgs {
+    /// CAN interface (`vcan0`, `can0`, …).
+    #[arg(long, value_name = "IFACE")]
+    pub bus: String,
+    /// Record every frame sent and received, in candump's log format (`candump -L`).
+    #[arg(long, value_name = "FILE.log")]
+    pub record: Option<PathBuf>,
+    /// Inject faults into the traffic (TOML: drop, duplicate, corrupt, delay, delay_us, seed; see
+    /// config/faults.toml for which direction each program's faults act on).
+    #[arg(long, value_name = "FAULTS.toml")]
+    pub faults: Option<PathBuf>,
+}
+
+impl BusArgs {
+    /// Reads the fault configuration, if any; a file that cannot be read or is not valid is a
+    /// usage error naming it.
+    pub fn fault_config(&self) -> anyhow::Result<FaultConfig> {
+        let config: FaultConfig = crate::load_or_default(self.faults.as_deref(), "faults", toml::from_str)?;
+        let path = self.faults.as_deref().unwrap_or(std::path::Path::new("faults"));
+        config.validate().map_err(|e| usage(format!("{}: {e}", path.display())))?;
+        Ok(config)
+    }
+
+    /// Opens the SocketCAN interface with the recording and fault layers. An interface that
+    /// cannot be opened, or a recording that cannot be created, is the user's to fix (exit code 2).
+    pub fn open(&self) -> anyhow::Result<RigTransport> {
+        let faults = self.fault_config()?;
+        let bus = AnyTransport::SocketCan(SocketCan::open(&self.bus).map_err(open_error)?);
+        Recorder::new(FaultInjector::new(bus, faults), self.record.as_deref()).map_err(|e| usage(e.to_string()))
+    }
+
+    /// What the bus-facing binaries do: opens the interface and runs `node` on a single-threaded
+    /// runtime until the node is finished or SIGINT/SIGTERM, then writes out the recording. Every
+    /// event the node reports goes to `on_event`.
+    pub fn run_until_signal<N: Node>(
+        &self,
+        node: &mut N,
+        on_event: impl FnMut(ehps_protocol::NodeEvent<N::Step>),
+    ) -> anyhow::Result<RunReport> {
+        let runtime = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|source| BusError::Io { interface: self.bus.clone(), source })?;
+        runtime.block_on(async {
+            let mut transport = self.open()?;
+            tracing::info!(bus = %self.bus, "running");
+            let report = run_node(node, &mut transport, shutdown_signal(), on_event).await?;
+            transport.flush()?;
+            Ok(report)
+        })
+    }
+}
+
+/// Logs what a node reports, other than its steps: state changes, bus trouble, rejected frames.
+pub fn log_event<S>(event: ehps_protocol::NodeEvent<S>) {
+    use ehps_protocol::NodeEvent;
+    match event {
+        NodeEvent::Step(_) => {}
+        NodeEvent::StateChanged { from, to } => tracing::info!("state {} -> {}", from.name(), to.name()),
+        NodeEvent::BusTrouble { recovered: false } => tracing::warn!("bus trouble"),
+        NodeEvent::BusTrouble { recovered: true } => tracing::info!("bus recovered"),
+        NodeEvent::InvalidFrame(class) => tracing::debug!("frame rejected: {}", class.name()),
+    }
+}
+
+/// A bus that cannot be opened is the user's to fix (exit code 2); other bus errors are failures.
+pub fn open_error(e: BusError) -> anyhow::Error {
+    match e {
+        BusError::Open { .. } => usage(e.to_string()),
+        e => e.into(),
+    }
+}
+
+/// Completes on SIGINT or SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => tracing::info!("SIGINT: stopping"),
+        () = term => tracing::info!("SIGTERM: stopping"),
+    }
+}

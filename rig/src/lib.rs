@@ -1,0 +1,279 @@
+//! The whole ehps-hil rig in one process, the one-command demo (`gateway demo`): the plant
+//! emulator's node and the controller's node run in real time on one thread (the in-process bus
+//! unless an interface is named), the gateway on another with its Zenoh session, so that telemetry
+//! never touches the loop's timing. Live progress in the terminal (time, error, command, bus load
+//! as read back over Zenoh), and at the end the metrics and the tracking figures.
+//!
+//! What it does not do: define any of the three. It sits above the plant model, the algorithms
+//! and the telemetry library and watches the nodes only through the events they report
+//! ([`ehps_protocol::Node::poll_event`]).
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context;
+use ehps_algorithms::node::{ControlStep, ControllerNode, ControllerNodeConfig};
+use ehps_algorithms::scenario::ReferenceSpec;
+use ehps_algorithms::study::{Metrics, MetricsAccumulator};
+use ehps_algorithms::{ControllerConfig, Internals};
+use ehps_bus::{AnyTransport, InProcessBus, SocketCan};
+use ehps_cli::{usage, CommonArgs};
+use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
+use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
+use ehps_plant_model::{Model, Plant, PlantParams};
+use ehps_protocol::{AlgorithmId, NodeEvent};
+use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
+
+/// What the demo runs.
+#[derive(Debug)]
+pub struct DemoOptions {
+    /// CAN interface; none: the in-process bus.
+    pub bus: Option<String>,
+    /// The algorithm.
+    pub algorithm: AlgorithmId,
+    /// Control time to run, s.
+    pub duration_s: f64,
+    /// Where the metrics and the figures go.
+    pub out: PathBuf,
+    /// The gateway's settings.
+    pub gateway: GatewayConfig,
+    /// The gateway's Zenoh session.
+    pub zenoh: zenoh::Config,
+    /// Where telemetry can be reached, for the banner.
+    pub endpoints: Vec<String>,
+}
+
+/// The demo's summary (`metrics.json` holds it, the metrics under the algorithm's name).
+#[derive(Debug, Clone)]
+pub struct DemoSummary {
+    /// The algorithm's name.
+    pub algorithm: &'static str,
+    /// Tracking metrics as the controller measured them, over the bus.
+    pub metrics: Metrics,
+    /// Reaction time of the controller, median, µs.
+    pub reaction_p50_us: f64,
+    /// 99th percentile, µs.
+    pub reaction_p99_us: f64,
+    /// Largest, µs.
+    pub reaction_max_us: f64,
+    /// Samples published over Zenoh.
+    pub published: u64,
+    /// Samples the gateway's queue dropped.
+    pub queue_drops: u64,
+    /// Times the controller's watchdog fired.
+    pub controller_timeouts: u64,
+    /// Real-time periods the plant started late.
+    pub plant_overruns: u64,
+    /// Frames the controller rejected, by class (invalid-frame events).
+    pub controller_invalid_frames: u64,
+    /// Times a node reported bus trouble.
+    pub bus_trouble_events: u64,
+    /// Stopped by a signal before the duration.
+    pub interrupted: bool,
+}
+
+impl DemoSummary {
+    /// The JSON of `metrics.json`.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            self.algorithm: self.metrics,
+            "reaction_p50_us": self.reaction_p50_us,
+            "reaction_p99_us": self.reaction_p99_us,
+            "reaction_max_us": self.reaction_max_us,
+            "published": self.published,
+            "queue_drops": self.queue_drops,
+            "controller_timeouts": self.controller_timeouts,
+            "plant_overruns": self.plant_overruns,
+            "controller_invalid_frames": self.controller_invalid_frames,
+            "bus_trouble_events": self.bus_trouble_events,
+            "interrupted": self.interrupted,
+        })
+    }
+}
+
+fn transports(bus: Option<&str>) -> anyhow::Result<[AnyTransport; 3]> {
+    Ok(match bus {
+        None => {
+            let bus = InProcessBus::new(1 << 14);
+            [
+                AnyTransport::InProcess(bus.endpoint()),
+                AnyTransport::InProcess(bus.endpoint()),
+                AnyTransport::InProcess(bus.endpoint()),
+            ]
+        }
+        Some(iface) => {
+            let open = || SocketCan::open(iface).map(AnyTransport::SocketCan).map_err(ehps_cli::bus::open_error);
+            [open()?, open()?, open()?]
+        }
+    })
+}
+
+/// What the progress line shows, updated from the controller's events.
+#[derive(Debug, Default)]
+struct Progress {
+    last: Option<ControlStep>,
+    metrics: MetricsAccumulator,
+    invalid_frames: u64,
+    bus_trouble: u64,
+}
+
+/// Runs the demo and writes `metrics.json`, `tracking.png` and `error.png` into `options.out`.
+pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
+    let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, zenoh: zenoh_config, endpoints } =
+        options;
+    if !(duration_s.is_finite() && duration_s > 0.0) {
+        return Err(usage(format!("--duration {duration_s} must be > 0")));
+    }
+    let interface = bus.clone().unwrap_or_else(|| "inproc".into());
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    let mut plant =
+        PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), PlantNodeConfig::default())
+            .map_err(usage)?;
+    let node_config = ControllerNodeConfig { duration_s: Some(duration_s), ..ControllerNodeConfig::default() };
+    let period_s = 1.0 / node_config.rate_hz;
+    let mut controller = ControllerNode::new(
+        algorithm,
+        &ControllerConfig::default(),
+        &PlantParams::default(),
+        ReferenceSpec::default(),
+        node_config,
+        1,
+    )
+    .map_err(usage)?;
+    let [mut plant_bus, mut controller_bus, gateway_bus] = transports(bus.as_deref())?;
+
+    // The gateway and its Zenoh session on their own thread.
+    let counters = Arc::new(GatewayCounters::default());
+    let bus_load = Arc::new(AtomicU64::new(f64::NAN.to_bits()));
+    let stop_gateway = Arc::new(tokio::sync::Notify::new());
+    let rig = gateway_config.rig.clone();
+    let banner_rig = rig.clone();
+    let gateway_thread = {
+        let (counters, bus_load, stop) = (counters.clone(), bus_load.clone(), stop_gateway.clone());
+        std::thread::spawn(move || -> anyhow::Result<()> {
+            let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+            rt.block_on(async move {
+                let session = zenoh::open(zenoh_config).await.map_err(|e| usage(format!("zenoh: {e}")))?;
+                // read our own statistics back over Zenoh: the progress line shows what a remote
+                // subscriber sees
+                let sub = session
+                    .declare_subscriber(format!("ehps/{rig}/bus"))
+                    .await
+                    .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
+                let watch = async {
+                    while let Ok(sample) = sub.recv_async().await {
+                        if let Some(load) = ehps_telemetry::read_bus_load(&sample.payload().to_bytes()) {
+                            bus_load.store(load.to_bits(), Ordering::Relaxed);
+                        }
+                    }
+                };
+                let gateway = run_gateway(gateway_bus, &session, gateway_config, counters, stop.notified());
+                let result = tokio::select! {
+                    r = gateway => r.map_err(anyhow::Error::from),
+                    () = watch => Ok(()),
+                };
+                let _ = session.close().await;
+                result
+            })
+        })
+    };
+
+    let steps = (duration_s / period_s).round() as usize + 1;
+    let progress = Mutex::new(Progress::default());
+    let points = Mutex::new(Decimator::new(steps, 4000));
+    let on_controller_event = |event: NodeEvent<ControlStep>| {
+        let Ok(mut p) = progress.lock() else { return };
+        match event {
+            NodeEvent::Step(step) => {
+                p.metrics.add(step.t_s, step.input.tracking_error_m(), step.output.u_v(), period_s);
+                if let Ok(mut points) = points.lock() {
+                    points.push(TrackingPoint { t_s: step.t_s, x_ref_m: step.reference().x_m, x_m: step.input.x_m });
+                }
+                p.last = Some(step);
+            }
+            NodeEvent::InvalidFrame(_) => p.invalid_frames += 1,
+            NodeEvent::BusTrouble { recovered: false } => p.bus_trouble += 1,
+            NodeEvent::BusTrouble { recovered: true } | NodeEvent::StateChanged { .. } => {}
+        }
+    };
+    let interrupted = Arc::new(AtomicBool::new(false));
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("starting the runtime")?;
+    eprintln!(
+        "demo: {} on {interface}, {duration_s} s of the paper's scenario; telemetry under ehps/{banner_rig}/** on {}",
+        algorithm.name(),
+        endpoints.join(", ")
+    );
+    let bar = common.progress((duration_s * 10.0) as u64, "running");
+    let (controller_report, plant_report) = runtime.block_on(async {
+        let signal = {
+            let interrupted = interrupted.clone();
+            async move {
+                ehps_cli::bus::shutdown_signal().await;
+                interrupted.store(true, Ordering::Relaxed);
+            }
+        };
+        let nodes = ehps_bus::run_pair(
+            (&mut controller, &mut controller_bus, on_controller_event),
+            (&mut plant, &mut plant_bus, |_| {}),
+            signal,
+        );
+        let show = async {
+            let mut tick = tokio::time::interval(Duration::from_millis(500));
+            loop {
+                tick.tick().await;
+                let Some(step) = progress.lock().ok().and_then(|p| p.last) else { continue };
+                let load = f64::from_bits(bus_load.load(Ordering::Relaxed));
+                let line = format!(
+                    "t = {:5.1} s   e = {:+7.3} mm   u = {:+6.2} V   bus load {:4.1} % (over zenoh)   published {}",
+                    step.t_s,
+                    step.input.tracking_error_m() * 1e3,
+                    step.output.u_v(),
+                    load * 100.0,
+                    counters.published.load(Ordering::Relaxed)
+                );
+                bar.set_position((step.t_s * 10.0) as u64);
+                if bar.is_hidden() {
+                    eprintln!("{line}");
+                } else {
+                    bar.set_message(line);
+                }
+            }
+        };
+        tokio::select! {
+            reports = nodes => reports,
+            () = show => unreachable!("the progress loop never ends"),
+        }
+    });
+    bar.finish_and_clear();
+    stop_gateway.notify_one();
+    let gateway_result = gateway_thread.join().map_err(|_| anyhow::anyhow!("the gateway thread panicked"))?;
+    plant_report?;
+    let controller_report = controller_report?;
+    gateway_result?;
+
+    let progress = progress.into_inner().unwrap_or_default();
+    let metrics = progress.metrics.finish();
+    let q = |p| controller_report.reaction.quantile_us(p).unwrap_or(f64::NAN);
+    let summary = DemoSummary {
+        algorithm: algorithm.name(),
+        metrics,
+        reaction_p50_us: q(0.5),
+        reaction_p99_us: q(0.99),
+        reaction_max_us: controller_report.reaction.max_ns() as f64 / 1000.0,
+        published: counters.published.load(Ordering::Relaxed),
+        queue_drops: counters.queue_drops.load(Ordering::Relaxed),
+        controller_timeouts: controller.stats().timeouts,
+        plant_overruns: plant.stats().overruns,
+        controller_invalid_frames: progress.invalid_frames,
+        bus_trouble_events: progress.bus_trouble,
+        interrupted: interrupted.load(Ordering::Relaxed),
+    };
+    let json_path = out.join("metrics.json");
+    std::fs::write(&json_path, serde_json::to_string_pretty(&summary.to_json())? + "\n")
+        .with_context(|| format!("cannot write {}", json_path.display()))?;
+    let points = points.into_inner().map(|d| d.points).unwrap_or_default();
+    figures(&out, &[Series { name: algorithm.name(), points }])?;
+    Ok(summary)
+}
