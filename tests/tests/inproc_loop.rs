@@ -142,3 +142,75 @@ async fn a_silent_peer_trips_each_watchdog_within_three_periods() {
     assert!(after <= std::time::Duration::from_micros(3_100), "safe command after {after:?}");
     assert_eq!(ctrl.state(), NodeState::SafeStop, "shutdown leaves the controller in safe stop");
 }
+
+/// A transport that loses the `after`-th received `Sensors` frame as a transient error (what a
+/// lagging receiver or a bus-off reports).
+struct LosesOneFrame<T> {
+    inner: T,
+    after: u64,
+    seen: u64,
+}
+
+impl<T: ehps_bus::Transport> ehps_bus::Transport for LosesOneFrame<T> {
+    async fn send(&mut self, frame: &ehps_protocol::CanFrame) -> Result<(), ehps_bus::BusError> {
+        self.inner.send(frame).await
+    }
+    async fn recv(&mut self) -> Result<ehps_protocol::CanFrame, ehps_bus::BusError> {
+        let frame = self.inner.recv().await?;
+        if frame.id() != ehps_protocol::CanIds::default().sensors {
+            return Ok(frame);
+        }
+        self.seen += 1;
+        if self.seen == self.after {
+            return Err(ehps_bus::BusError::Lagged { lost: 1 });
+        }
+        Ok(frame)
+    }
+    fn interface(&self) -> &str {
+        self.inner.interface()
+    }
+}
+
+#[tokio::test(flavor = "current_thread")]
+async fn bus_trouble_reaches_the_controllers_status_and_clears_when_frames_flow() {
+    use ehps_bus::Transport;
+    use ehps_protocol::spec::fault;
+    let bus = InProcessBus::new(4096);
+    let (mut plant_tx, ctrl_inner, mut watcher) = (bus.endpoint(), bus.endpoint(), bus.endpoint());
+    let mut ctrl_tx = LosesOneFrame { inner: ctrl_inner, after: 500, seen: 0 };
+    let mut plant = plant_node(true);
+    let mut ctrl = controller_node(AlgorithmId::Pid, 1.0);
+    let trouble = std::cell::RefCell::new(Vec::new());
+    let on_event = |event: NodeEvent<ControlStep>| {
+        if let NodeEvent::BusTrouble { recovered } = event {
+            trouble.borrow_mut().push(recovered);
+        }
+    };
+    let statuses = async {
+        let mut seen = Vec::new();
+        while let Ok(Ok(f)) = tokio::time::timeout(std::time::Duration::from_secs(2), watcher.recv()).await {
+            if let Ok(d) = ehps_protocol::decode(&f, &ehps_protocol::CanIds::default()) {
+                if let ehps_protocol::Message::Status(s) = d.message {
+                    if s.node == ehps_protocol::NodeId::Controller {
+                        seen.push(s.fault_code);
+                    }
+                }
+            }
+        }
+        seen
+    };
+    let ((c, p), statuses) = tokio::join!(
+        run_pair((&mut ctrl, &mut ctrl_tx, on_event), (&mut plant, &mut plant_tx, |_| {}), std::future::pending()),
+        statuses
+    );
+    c.unwrap();
+    p.unwrap();
+    assert_eq!(*trouble.borrow(), [false, true], "trouble reported once, then the recovery");
+    let first = statuses.iter().position(|code| code & fault::BUS_ERROR != 0);
+    let first = first.unwrap_or_else(|| panic!("no Status_Controller with BUS_ERROR in {statuses:?}"));
+    assert!(
+        statuses[first..].iter().any(|code| code & fault::BUS_ERROR == 0),
+        "BUS_ERROR clears once frames flow again: {statuses:?}"
+    );
+    assert_eq!(ctrl.stats().steps, 1000, "the loop went on to the end");
+}
