@@ -27,6 +27,19 @@ impl Default for AcpidConfig {
     }
 }
 
+/// The CSV columns: the PID's, then the critic's value and TD error.
+const COLUMNS: [&str; PidOutput::COLUMNS.len() + 2] = {
+    let mut c = [""; PidOutput::COLUMNS.len() + 2];
+    let mut i = 0;
+    while i < PidOutput::COLUMNS.len() {
+        c[i] = PidOutput::COLUMNS[i];
+        i += 1;
+    }
+    c[i] = "V";
+    c[i + 1] = "td_error";
+    c
+};
+
 /// The ACPID state.
 #[derive(Debug, Clone)]
 pub struct Acpid {
@@ -59,9 +72,9 @@ impl Acpid {
 
     /// One control step.
     pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> AcpidOutput {
-        let e = input.tracking_error_m();
-        let net = self.acnn.step(e, dt_s, &mut self.rng);
-        let pid = self.pid.step_with_gains(e, net.gains[0], net.gains[1], dt_s);
+        let net = self.acnn.step(input.tracking_error_m(), dt_s, &mut self.rng);
+        // The PID keeps its integral as Σ K_I·e·dt, so the network's K_I updates do not step u.
+        let pid = self.pid.step_with_gains(input, net.gains[0], net.gains[1], dt_s);
         AcpidOutput { pid, value: net.value, td_error: net.td_error }
     }
 }
@@ -83,11 +96,12 @@ impl Internals for AcpidOutput {
         self.pid.inner_gains()
     }
     fn column_names(&self) -> &'static [&'static str] {
-        &["u_unsat", "integral", "derivative", "K_P", "K_I", "K_D", "V", "td_error"]
+        &COLUMNS
     }
     fn write_values(&self, out: &mut [f64]) {
-        self.pid.write_values(&mut out[..6]);
-        out[6] = self.value;
-        out[7] = self.td_error;
+        let n = PidOutput::COLUMNS.len();
+        self.pid.write_values(&mut out[..n]);
+        out[n] = self.value;
+        out[n + 1] = self.td_error;
     }
 }
