@@ -5,11 +5,13 @@
 //! process, hermetic tests, the demo); wrappers around any transport for seeded fault injection
 //! ([`FaultInjector`]: drop, delay, duplicate, corrupt) and recording in candump's log format
 //! ([`Recorder`]); and [`run_node`], which feeds a sans-IO [`ehps_protocol::Node`] with frames and
-//! timer expiries on a monotonic clock, recovers from bus trouble with backoff, and measures the
-//! reaction time from a received frame to the frames it caused being sent.
+//! timer expiries on a monotonic clock, drains the events the node reports, recovers from bus
+//! trouble with backoff, and measures the reaction time from a received frame to the frames it
+//! caused being sent.
 //!
-//! What it does not do: decode frames or decide anything about them. That is the nodes' job
-//! (`ehps-plant`, `ehps-control`), which know nothing of sockets.
+//! What it does not do: decode frames or decide anything about them (that is the nodes' job, in
+//! `ehps-plant-model` and `ehps-algorithms`, which know nothing of sockets), or parse command
+//! lines and configuration files (`ehps-cli`).
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 mod error;
@@ -22,7 +24,7 @@ mod runner;
 mod socketcan_transport;
 
 pub use error::BusError;
-pub use fault::{FaultConfig, FaultCounts, FaultInjector};
+pub use fault::{FaultConfig, FaultCounts, FaultInjector, FaultSide};
 pub use hires::HiResTimer;
 pub use inproc::{InProcessBus, InProcessEndpoint};
 pub use latency::LatencyHistogram;

@@ -3,7 +3,9 @@
 
 use std::path::PathBuf;
 
-use ehps_bus::{run_node, AnyTransport, BusError, FaultConfig, FaultInjector, Recorder, RunReport, SocketCan};
+use ehps_bus::{
+    run_node, AnyTransport, BusError, FaultConfig, FaultInjector, FaultSide, Recorder, RunReport, SocketCan,
+};
 use ehps_protocol::Node;
 
 use crate::usage;
@@ -20,8 +22,8 @@ pub struct BusArgs {
     /// Record every frame sent and received, in candump's log format (`candump -L`).
     #[arg(long, value_name = "FILE.log")]
     pub record: Option<PathBuf>,
-    /// Inject faults into the traffic (TOML: drop, duplicate, corrupt, delay, delay_us, seed; see
-    /// config/faults.toml for which direction each program's faults act on).
+    /// Inject faults into the traffic (TOML: side = "send" or "receive", drop, duplicate, corrupt,
+    /// delay, delay_us, seed; config/faults.toml lists them).
     #[arg(long, value_name = "FAULTS.toml")]
     pub faults: Option<PathBuf>,
 }
@@ -37,9 +39,17 @@ impl BusArgs {
     }
 
     /// Opens the SocketCAN interface with the recording and fault layers. An interface that
-    /// cannot be opened, or a recording that cannot be created, is the user's to fix (exit code 2).
-    pub fn open(&self) -> anyhow::Result<RigTransport> {
+    /// cannot be opened, or a recording that cannot be created, is the user's to fix (exit code 2);
+    /// so are send-side faults for a program that sends nothing (`sends_frames` false: the
+    /// gateway), which would do nothing.
+    pub fn open(&self, sends_frames: bool) -> anyhow::Result<RigTransport> {
         let faults = self.fault_config()?;
+        if !sends_frames && faults.any() && faults.side == FaultSide::Send {
+            let file = self.faults.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
+            return Err(usage(format!(
+                "{file}: this program sends nothing; set side = \"receive\" to inject faults into what it reads"
+            )));
+        }
         let bus = AnyTransport::SocketCan(SocketCan::open(&self.bus).map_err(open_error)?);
         Recorder::new(FaultInjector::new(bus, faults), self.record.as_deref()).map_err(|e| usage(e.to_string()))
     }
@@ -57,7 +67,7 @@ impl BusArgs {
             .build()
             .map_err(|source| BusError::Io { interface: self.bus.clone(), source })?;
         runtime.block_on(async {
-            let mut transport = self.open()?;
+            let mut transport = self.open(true)?;
             tracing::info!(bus = %self.bus, "running");
             let report = run_node(node, &mut transport, shutdown_signal(), on_event).await?;
             transport.flush()?;

@@ -17,7 +17,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// Arguments every binary accepts.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CommonArgs {
-    /// Log filter when RUST_LOG is not set (e.g. `info`, `debug`, `ehps_plant=trace`).
+    /// Log filter when RUST_LOG is not set (e.g. `info`, `debug`, `ehps_plant_model=trace`).
     #[arg(long, global = true, default_value = "info", env = "EHPS_LOG")]
     pub log: String,
     /// No progress bar even on a terminal.

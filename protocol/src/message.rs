@@ -103,11 +103,6 @@ impl AlgorithmId {
     /// Every algorithm, in DBC value order.
     pub const ALL: [AlgorithmId; 4] = [AlgorithmId::Pid, AlgorithmId::Acpid, AlgorithmId::Bsmc, AlgorithmId::Proposed];
 
-    /// The algorithm with this [`AlgorithmId::name`].
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|a| a.name() == name)
-    }
-
     /// Lower-case name, as on the command line.
     pub fn name(self) -> &'static str {
         match self {

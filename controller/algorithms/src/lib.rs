@@ -4,10 +4,12 @@
 //! command with the algorithm's internals ([`pid`], [`acpid`], [`backstepping`] for the adaptive
 //! BSMC and the proposed BSM-RBF), their building blocks ([`acnn`] eqs. 32–36, [`levant`]
 //! eq. 16, [`rbf`] eqs. 13–15 and 26–27), one enum to run any of them ([`algorithms`]), and the
-//! closed loop against the plant model on a virtual clock ([`study`], [`scenario`]).
+//! closed loop against the plant model on a virtual clock ([`study`], [`scenario`]), and the
+//! controller's bus node, a state machine handed frames and times ([`node`]).
 //!
-//! What it does not do: read clocks, files or sockets. The sample time is passed in; the
-//! `controller` binary does the IO (CSV, plots, metrics, and later the CAN bus).
+//! What it does not do: read clocks, files or sockets, or draw. The sample time is passed in; the
+//! `controller` program (`ehps-control`) does the IO (CSV, figures, metrics, the CAN bus). This
+//! crate compiles no IO crate (`tests/tests/dependencies.rs`).
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
 pub mod acnn;

@@ -4,10 +4,12 @@
 //! What it does: holds the parameters under the model page's names ([`PlantParams`], overridable
 //! from TOML and validated), the dynamics as a derivative function ([`Model::derivative`]), a fixed
 //! step RK4 integrator with end stops ([`Plant`]), the sensor model that the emulator puts on the
-//! bus ([`SensorModel`]) and the open-loop run of `plant-emulator simulate` ([`open_loop`]).
+//! bus ([`SensorModel`]), the open-loop run of `plant-emulator simulate` ([`open_loop`]) and the
+//! emulator's bus node, a state machine handed frames and times ([`node`]).
 //!
-//! What it does not do: read clocks, files or sockets. Time is the step count times the step the
-//! caller passes in; the binary does the IO.
+//! What it does not do: read clocks, files or sockets, or parse command lines. Time is the step
+//! count times the step the caller passes in; the `plant-emulator` program (`ehps-plant`) does
+//! the IO. This crate compiles no IO crate (`tests/tests/dependencies.rs`).
 //!
 //! Departures from the model page: none in the equations. `P_rv` is an absolute value whose default
 //! is P_t + 1.0e7 for the default P_t; overriding `P_t` alone does not move it.
