@@ -12,6 +12,7 @@ use std::time::{Duration, Instant};
 
 use ehps_bus::{HiResTimer, InProcessBus, LatencyHistogram, Transport};
 use ehps_protocol::{CanIds, E2eSender, Message, Sensors};
+use ehps_telemetry::schema::{Payload, SensorsPayload};
 use ehps_telemetry::telemetry::TelemetryConfig;
 use ehps_telemetry::zconfig::loopback;
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
@@ -64,8 +65,7 @@ async fn subscribe(session: &zenoh::Session, key: &str, probe: Arc<Probe>) -> ze
         .declare_subscriber(key)
         .callback(move |sample| {
             let now = Instant::now();
-            let text = sample.payload().try_to_string().map(|s| s.into_owned()).unwrap_or_default();
-            let Some(x) = serde_json::from_str::<serde_json::Value>(&text).ok().and_then(|v| v["x_m"].as_f64()) else {
+            let Ok(SensorsPayload { x_m: x, .. }) = serde_json::from_slice(&sample.payload().to_bytes()) else {
                 return;
             };
             let sent = probe.sent.load(Ordering::Acquire);
@@ -176,8 +176,15 @@ async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
         .unwrap_or_else(|e| panic!("{e}"));
     tokio::time::sleep(Duration::from_millis(1500)).await;
     pace(rate_hz, n, &probe, async |seq| {
-        let payload = serde_json::json!({ "t_s": 0.0, "counter": seq % 15, "x_m": position_of(seq), "p1_pa": 30e5, "p2_pa": 55e5, "lost_frames": 0 }).to_string();
-        let _ = publisher.put(payload).await;
+        let payload = SensorsPayload {
+            t_s: 0.0,
+            counter: (seq % 15) as u8,
+            x_m: position_of(seq),
+            p1_pa: 30e5,
+            p2_pa: 55e5,
+            lost_frames: 0,
+        };
+        let _ = publisher.put(Payload::Sensors(payload).to_text()).await;
     })
     .await;
     eprintln!("  bare {rate_hz}: {}", missing(&probe));

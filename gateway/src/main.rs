@@ -159,7 +159,7 @@ fn run(bus: &BusArgs, telemetry: &TelemetryArgs) -> anyhow::Result<()> {
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let mut transport = bus.open()?;
+        let mut transport = bus.open(false)?;
         let session = zenoh::open(zenoh).await.map_err(|e| usage(format!("zenoh: {e}")))?;
         tracing::info!(bus = %bus.bus, rig = %config.rig, "gateway publishing under ehps/{}/", config.rig);
         let counters = Arc::new(GatewayCounters::default());

@@ -164,7 +164,9 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
                     .map_err(|e| anyhow::anyhow!("zenoh: {e}"))?;
                 let watch = async {
                     while let Ok(sample) = sub.recv_async().await {
-                        if let Some(load) = ehps_telemetry::read_bus_load(&sample.payload().to_bytes()) {
+                        if let Ok(ehps_telemetry::schema::BusPayload { bus_load: load, .. }) =
+                            serde_json::from_slice(&sample.payload().to_bytes())
+                        {
                             bus_load.store(load.to_bits(), Ordering::Relaxed);
                         }
                     }

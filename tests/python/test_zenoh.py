@@ -1,5 +1,7 @@
 """A Python eclipse-zenoh subscriber reads the telemetry of `gateway demo` (peer mode, 127.0.0.1,
-scouting off), as the README tells a user to."""
+scouting off), as the README tells a user to, and validates every sample against the checked-in
+JSON Schema of its key (gateway/telemetry/schema/<key>.json, `/` as `-`; generated from the
+gateway's payload structs, and diffed against them by `cargo test -p ehps-telemetry --test schema`)."""
 import json
 import os
 import pathlib
@@ -7,10 +9,33 @@ import socket
 import subprocess
 import time
 
+import jsonschema
 import zenoh
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 GATEWAY = ROOT / "target" / "release" / "gateway"
+SCHEMAS = ROOT / "gateway" / "telemetry" / "schema"
+KEYS = ["sensors", "command", "controller", "status/plant", "status/controller", "bus", "raw"]
+
+
+def validator(key):
+    """A validator for the key's checked-in schema, itself checked against its metaschema."""
+    schema = json.loads((SCHEMAS / (key.replace("/", "-") + ".json")).read_text())
+    cls = jsonschema.validators.validator_for(schema)
+    cls.check_schema(schema)
+    return cls(schema)
+
+
+def schema_violations(seen, prefix):
+    """(key, index, message) for every sample that its key's schema rejects."""
+    violations = []
+    for name, samples in sorted(seen.items()):
+        key = name.removeprefix(prefix)
+        assert key in KEYS, f"{name} is not a telemetry key"
+        v = validator(key)
+        for i, sample in enumerate(samples):
+            violations.extend((key, i, e.message) for e in v.iter_errors(sample))
+    return violations
 
 
 def free_port():
@@ -47,8 +72,10 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
             seen.setdefault(key, []).append(text if key.endswith("/raw") else json.loads(text))
     out, err = demo.communicate(timeout=30)
     assert demo.returncode == 0, err
-    for key in ["sensors", "command", "controller", "status/plant", "status/controller", "bus", "raw"]:
+    for key in KEYS:
         assert f"ehps/pytest/{key}" in seen, (key, sorted(seen))
+    violations = schema_violations(seen, "ehps/pytest/")
+    assert not violations, f"{len(violations)} samples do not fit their schema, first: {violations[:5]}"
     sensors = seen["ehps/pytest/sensors"]
     assert len(sensors) > 100
     assert all(0.0 <= s["x_m"] <= 0.5 and s["p1_pa"] > 0 for s in sensors)
@@ -57,3 +84,43 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     assert 0.1 < seen["ehps/pytest/bus"][-1]["bus_load"] < 0.35
     assert seen["ehps/pytest/raw"][0].split()[1] == "inproc"
     assert (tmp_path / "tracking.png").exists() and (tmp_path / "metrics.json").exists()
+
+
+def golden_samples():
+    """The samples the Rust translator makes for its scripted frames (pinned by
+    gateway/telemetry/tests/samples.rs), grouped by key."""
+    rows = json.loads((ROOT / "gateway" / "telemetry" / "tests" / "golden" / "samples.json").read_text())
+    seen = {}
+    for row in rows:
+        seen.setdefault(row["key"], []).append(row["payload"])
+    return seen
+
+
+def test_the_schemas_accept_every_pinned_sample():
+    seen = golden_samples()
+    assert sorted(seen) == sorted(KEYS)
+    assert schema_violations(seen, "") == []
+
+
+def test_the_schemas_reject_what_does_not_fit():
+    seen = golden_samples()
+    sensors, controller, status, bus = (seen[k][0] for k in ["sensors", "controller", "status/plant", "bus"])
+    wrong = {
+        "sensors": [
+            {k: v for k, v in sensors.items() if k != "x_m"},  # a field missing
+            {**sensors, "x_mm": 250.0},  # a field unknown
+            {**sensors, "x_m": "0.25"},  # a number as text
+            {**sensors, "counter": 15},  # out of the counter's range
+        ],
+        "controller": [
+            {**controller, "algorithm": "lqr"},
+            {**controller, "outer_gains": {"k": 1.0}},
+        ],
+        "status/plant": [{**status, "faults": ["on_fire"]}, {**status, "state": "Running"}],
+        "bus": [{**bus, "frames_per_s": {"257": 1.0}}, {**bus, "frames_by_class": {"ok": 1}}],
+        "raw": ["(1700000000.5) vcan0 101#00", "101#00"],
+    }
+    for key, samples in wrong.items():
+        v = validator(key)
+        for sample in samples:
+            assert not v.is_valid(sample), (key, sample)

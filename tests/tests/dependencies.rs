@@ -25,8 +25,7 @@ fn normal_dependencies(package: &str) -> Vec<String> {
 
 /// The package names in `cargo tree --prefix none --format {p}` output (`name vX.Y.Z (path)`).
 fn package_names(tree: &str) -> Vec<String> {
-    let mut names: Vec<String> =
-        tree.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_string).collect();
+    let mut names: Vec<String> = tree.lines().filter_map(|l| l.split_whitespace().next()).map(str::to_string).collect();
     names.sort();
     names.dedup();
     names

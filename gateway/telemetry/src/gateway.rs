@@ -1,6 +1,13 @@
 //! The gateway loop: every frame on the bus into telemetry samples, through a bounded queue, to
 //! express publishers with `CongestionControl::Drop`. The bus side never waits for Zenoh: when the
 //! queue is full a sample is dropped and counted (and the count is published in `bus`).
+//!
+//! What it does: declare the liveliness token `alive/gateway` and one publisher per [`Key`]
+//! (`application/json`, `text/plain` for `raw`); read the bus and translate with
+//! [`Telemetry`]; serialise each typed payload ([`crate::schema`]) on the publishing side, off the
+//! bus reader's path.
+//!
+//! What it does not do: send on the bus, subscribe to anything, or retry a dropped sample.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
@@ -78,8 +85,8 @@ pub async fn run_gateway<T: Transport>(
     let publish_counters = counters.clone();
     let publishing = async move {
         while let Some(sample) = rx.recv().await {
-            let p = &publishers[Key::ALL.iter().position(|k| *k == sample.key).unwrap_or(0)];
-            match p.put(sample.payload).await {
+            let p = &publishers[sample.key.index()];
+            match p.put(sample.payload.to_text()).await {
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }

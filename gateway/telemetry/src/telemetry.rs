@@ -1,58 +1,33 @@
-//! Bus frames to telemetry samples, sans IO: decode, JSON with units in the field names, per-key
-//! decimation, and the bus statistics published about once a second.
+//! Bus frames to telemetry samples, sans IO: decode and check each frame, fill the typed payload
+//! of its key ([`crate::schema`]), decimate per key, and keep the bus statistics published about
+//! once a second.
+//!
+//! What it does not do: serialise or publish (the payloads stay typed until [`crate::gateway`]
+//! puts them on the wire), read clocks (the caller passes both times) or send anything on the bus.
+//! Gains frames update the gains that the next `controller` sample carries and are not published
+//! on their own; a `Sync` frame has no key of its own and is published only as `raw` text.
 
 use std::collections::BTreeMap;
 
 use ehps_protocol::busload::worst_case_frame_bits;
-use ehps_protocol::spec::fault;
-use ehps_protocol::{CanFrame, CanIds, E2eReceiver, FrameClass, GainPair, Message, NodeId};
-use serde_json::json;
+use ehps_protocol::spec::{self, fault};
+use ehps_protocol::{CanFrame, CanIds, E2eReceiver, FrameClass, GainPair, Message};
 
-/// The keys under `ehps/<rig>/`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Key {
-    /// `sensors`.
-    Sensors,
-    /// `command`.
-    Command,
-    /// `controller` (diagnostics).
-    Controller,
-    /// `status/plant`.
-    StatusPlant,
-    /// `status/controller`.
-    StatusController,
-    /// `bus` (statistics).
-    Bus,
-    /// `raw` (each frame as candump text).
-    Raw,
+use crate::schema::{
+    BusPayload, CommandPayload, ControllerPayload, FramesByClass, RawPayload, SensorsPayload, StatusPayload,
+};
+pub use crate::schema::{Key, Payload};
+
+/// Status and statistics are never decimated: they are rare and each one matters.
+fn decimated(key: Key) -> bool {
+    !matches!(key, Key::StatusPlant | Key::StatusController | Key::Bus)
 }
 
-impl Key {
-    /// Every key.
-    pub const ALL: [Key; 7] =
-        [Key::Sensors, Key::Command, Key::Controller, Key::StatusPlant, Key::StatusController, Key::Bus, Key::Raw];
-
-    /// The key's suffix after `ehps/<rig>/`.
-    pub fn suffix(self) -> &'static str {
-        match self {
-            Key::Sensors => "sensors",
-            Key::Command => "command",
-            Key::Controller => "controller",
-            Key::StatusPlant => "status/plant",
-            Key::StatusController => "status/controller",
-            Key::Bus => "bus",
-            Key::Raw => "raw",
-        }
-    }
-
-    fn index(self) -> usize {
-        self as usize
-    }
-
-    /// Status and statistics are never decimated: they are rare and each one matters.
-    fn decimated(self) -> bool {
-        !matches!(self, Key::StatusPlant | Key::StatusController | Key::Bus)
-    }
+/// The alive counter of an E2E-protected frame (`Sensors`, `PumpCommand`), read with the
+/// protocol's own `Counter` signal. Only for frames the receiver accepted: their counter is in
+/// range.
+fn alive_counter(frame: &CanFrame) -> u8 {
+    spec::COUNTER.read_raw(frame.padded()) as u8
 }
 
 /// One sample to publish.
@@ -60,8 +35,14 @@ impl Key {
 pub struct Sample {
     /// Where.
     pub key: Key,
-    /// JSON text (candump text for [`Key::Raw`]).
-    pub payload: String,
+    /// What, typed; [`Payload::to_text`] is what goes on the wire.
+    pub payload: Payload,
+}
+
+impl Sample {
+    fn new(payload: Payload) -> Self {
+        Self { key: payload.key(), payload }
+    }
 }
 
 /// Settings of the translation.
@@ -77,31 +58,26 @@ pub struct TelemetryConfig {
     pub interface: String,
 }
 
+/// The gains last seen on the bus, for the next `controller` sample.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct ActiveGains {
+    /// From `OuterGains`.
+    outer: Option<GainPair>,
+    /// From `InnerGains`.
+    inner: Option<GainPair>,
+}
+
 /// The translation state.
 #[derive(Debug)]
 pub struct Telemetry {
     config: TelemetryConfig,
     rx: E2eReceiver,
-    next_allowed_us: [u64; 7],
-    gains: (Option<GainPair>, Option<GainPair>),
+    next_allowed_us: [u64; Key::COUNT],
+    gains: ActiveGains,
     window_start_us: Option<u64>,
     frames_per_id: BTreeMap<u16, u64>,
     bits: u64,
     classes: [u64; FrameClass::COUNT],
-}
-
-fn fault_names(code: u16) -> Vec<&'static str> {
-    [
-        (fault::SENSORS_TIMEOUT, "sensors_timeout"),
-        (fault::COMMAND_TIMEOUT, "command_timeout"),
-        (fault::BUS_ERROR, "bus_error"),
-        (fault::OVERRUN, "overrun"),
-        (fault::INVALID_FRAMES, "invalid_frames"),
-    ]
-    .into_iter()
-    .filter(|(bit, _)| code & bit != 0)
-    .map(|(_, name)| name)
-    .collect()
 }
 
 impl Telemetry {
@@ -110,8 +86,8 @@ impl Telemetry {
         Self {
             rx: E2eReceiver::new(config.ids.clone()),
             config,
-            next_allowed_us: [0; 7],
-            gains: (None, None),
+            next_allowed_us: [0; Key::COUNT],
+            gains: ActiveGains::default(),
             window_start_us: None,
             frames_per_id: BTreeMap::new(),
             bits: 0,
@@ -120,7 +96,7 @@ impl Telemetry {
     }
 
     fn admit(&mut self, key: Key, now_us: u64) -> bool {
-        let Some(rate) = self.config.max_rate_hz.filter(|_| key.decimated()) else { return true };
+        let Some(rate) = self.config.max_rate_hz.filter(|_| decimated(key)) else { return true };
         let slot = &mut self.next_allowed_us[key.index()];
         if now_us < *slot {
             return false;
@@ -139,54 +115,58 @@ impl Telemetry {
             let secs = t_s.floor();
             let micros = ((t_s - secs) * 1e6).round().min(999_999.0) as u32;
             let line = ehps_protocol::candump::format_line(secs as u64, micros, &self.config.interface, frame);
-            out.push(Sample { key: Key::Raw, payload: line });
+            out.push(Sample::new(Payload::Raw(RawPayload(line))));
         }
         let result = self.rx.check(frame);
         self.classes[FrameClass::of(&result).index()] += 1;
         let Ok(checked) = result else { return };
-        let counter = (frame.len() >= 2
-            && self.config.ids.kind_of(frame.id()).is_some_and(|k| k.spec().e2e_data_id.is_some()))
-        .then(|| frame.data()[1] & 0x0F);
-        let (key, payload) = match checked.message {
-            Message::Sensors(s) => (
-                Key::Sensors,
-                json!({ "t_s": t_s, "counter": counter, "x_m": s.x_m, "p1_pa": s.p1_pa, "p2_pa": s.p2_pa, "lost_frames": checked.lost_frames }),
-            ),
-            Message::PumpCommand(c) => (
-                Key::Command,
-                json!({ "t_s": t_s, "counter": counter, "speed_rad_s": c.speed_rad_s, "enable": c.enable, "lost_frames": checked.lost_frames }),
-            ),
+        let lost_frames = checked.lost_frames;
+        let payload = match checked.message {
+            Message::Sensors(s) => Payload::Sensors(SensorsPayload {
+                t_s,
+                counter: alive_counter(frame),
+                x_m: s.x_m,
+                p1_pa: s.p1_pa,
+                p2_pa: s.p2_pa,
+                lost_frames,
+            }),
+            Message::PumpCommand(c) => Payload::Command(CommandPayload {
+                t_s,
+                counter: alive_counter(frame),
+                speed_rad_s: c.speed_rad_s,
+                enable: c.enable,
+                lost_frames,
+            }),
             Message::OuterGains(g) => {
-                self.gains.0 = Some(g);
+                self.gains.outer = Some(g);
                 return;
             }
             Message::InnerGains(g) => {
-                self.gains.1 = Some(g);
+                self.gains.inner = Some(g);
                 return;
             }
-            Message::ControllerDiag(d) => {
-                let gain = |g: Option<GainPair>| g.map(|g| json!({ "k": g.k, "eta": g.eta }));
-                (
-                    Key::Controller,
-                    json!({
-                        "t_s": t_s,
-                        "algorithm": d.algorithm.name(),
-                        "x_ref_m": d.x_ref_m,
-                        "error_m": d.error_m,
-                        "sliding_surface_m_s": d.sliding_surface_m_s,
-                        "outer_gains": gain(self.gains.0),
-                        "inner_gains": gain(self.gains.1),
-                    }),
-                )
-            }
-            Message::Status(s) => (
-                if s.node == NodeId::Plant { Key::StatusPlant } else { Key::StatusController },
-                json!({ "t_s": t_s, "node": s.node.name(), "state": s.state.name(), "fault_code": s.fault_code, "faults": fault_names(s.fault_code) }),
-            ),
-            Message::Sync(s) => (Key::Raw, json!({ "step": s.step })),
+            Message::ControllerDiag(d) => Payload::Controller(ControllerPayload {
+                t_s,
+                algorithm: d.algorithm,
+                x_ref_m: d.x_ref_m,
+                error_m: d.error_m,
+                sliding_surface_m_s: d.sliding_surface_m_s,
+                outer_gains: self.gains.outer.map(Into::into),
+                inner_gains: self.gains.inner.map(Into::into),
+            }),
+            Message::Status(s) => Payload::Status(StatusPayload {
+                t_s,
+                node: s.node,
+                state: s.state,
+                fault_code: s.fault_code,
+                faults: fault::names(s.fault_code).map(String::from).collect(),
+            }),
+            // the lock-step marker has no key of its own: its raw line above is all of it
+            Message::Sync(_) => return,
         };
-        if key != Key::Raw && self.admit(key, now_us) {
-            out.push(Sample { key, payload: payload.to_string() });
+        let sample = Sample::new(payload);
+        if self.admit(sample.key, now_us) {
+            out.push(sample);
         }
     }
 
@@ -202,20 +182,17 @@ impl Telemetry {
         if span_s < 1.0 {
             return;
         }
-        let per_id: serde_json::Map<String, serde_json::Value> =
-            self.frames_per_id.iter().map(|(id, n)| (format!("0x{id:03X}"), json!(*n as f64 / span_s))).collect();
-        let classes: serde_json::Map<String, serde_json::Value> =
-            FrameClass::ALL.iter().map(|c| (c.name().to_string(), json!(self.classes[c.index()]))).collect();
-        let payload = json!({
-            "t_s": t_s,
-            "window_s": span_s,
-            "frames_per_s": per_id,
-            "bus_load": self.bits as f64 / span_s / self.config.bitrate,
-            "bitrate_bit_s": self.config.bitrate,
-            "frames_by_class": classes,
-            "queue_drops": queue_drops,
-        });
-        out.push(Sample { key: Key::Bus, payload: payload.to_string() });
+        let frames_per_s =
+            self.frames_per_id.iter().map(|(id, n)| (format!("0x{id:03X}"), *n as f64 / span_s)).collect();
+        out.push(Sample::new(Payload::Bus(BusPayload {
+            t_s,
+            window_s: span_s,
+            frames_per_s,
+            bus_load: self.bits as f64 / span_s / self.config.bitrate,
+            bitrate_bit_s: self.config.bitrate,
+            frames_by_class: FramesByClass::from_counts(&self.classes),
+            queue_drops,
+        })));
         self.window_start_us = Some(now_us);
         self.frames_per_id.clear();
         self.bits = 0;
@@ -225,7 +202,7 @@ impl Telemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ehps_protocol::{E2eSender, NodeState, PumpCommand, Sensors, Status};
+    use ehps_protocol::{E2eSender, NodeId, NodeState, PumpCommand, Sensors, Status};
 
     fn telemetry(max_rate_hz: Option<f64>) -> Telemetry {
         Telemetry::new(TelemetryConfig { ids: CanIds::default(), bitrate: 1e6, max_rate_hz, interface: "vcan0".into() })
@@ -242,18 +219,50 @@ mod tests {
         t.on_frame(0, 1_700_000_000.5, &f, &mut out);
         assert_eq!(out.len(), 2);
         assert_eq!(out[0].key, Key::Raw);
-        assert!(out[0].payload.starts_with("(1700000000.500000) vcan0 101#"), "{}", out[0].payload);
-        let v: serde_json::Value = serde_json::from_str(&out[1].payload).unwrap_or_default();
+        let raw = out[0].payload.to_text();
+        assert!(raw.starts_with("(1700000000.500000) vcan0 101#"), "{raw}");
+        let Payload::Sensors(s) = &out[1].payload else { panic!("{:?}", out[1]) };
+        assert_eq!((s.x_m, s.p1_pa, s.counter), (0.25, 1e5, 0));
+        let v: serde_json::Value = serde_json::from_str(&out[1].payload.to_text()).unwrap_or_default();
         assert_eq!((v["x_m"].as_f64(), v["p1_pa"].as_f64(), v["counter"].as_u64()), (Some(0.25), Some(1e5), Some(0)));
         out.clear();
         let s = tx
             .encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Fault, fault_code: 0x11 }))
             .unwrap_or_else(|e| panic!("{e}"));
         t.on_frame(10, 1.0, &s, &mut out);
-        let v: serde_json::Value = serde_json::from_str(&out[1].payload).unwrap_or_default();
         assert_eq!(out[1].key, Key::StatusController);
-        assert_eq!(v["faults"], json!(["sensors_timeout", "invalid_frames"]));
+        let Payload::Status(s) = &out[1].payload else { panic!("{:?}", out[1]) };
+        assert_eq!(s.faults, ["sensors_timeout", "invalid_frames"]);
+        assert_eq!(s.state, NodeState::Fault);
+        let v: serde_json::Value = serde_json::from_str(&out[1].payload.to_text()).unwrap_or_default();
+        assert_eq!(v["faults"], serde_json::json!(["sensors_timeout", "invalid_frames"]));
         assert_eq!(v["state"], "fault");
+    }
+
+    /// The counter the samples carry is the one on the wire, wrapping 14 to 0.
+    #[test]
+    fn the_counter_follows_the_wire() {
+        for kind in [ehps_protocol::MessageKind::Sensors, ehps_protocol::MessageKind::PumpCommand] {
+            assert!(kind.spec().e2e_data_id.is_some() && kind.spec().signal(spec::COUNTER.name).is_some());
+        }
+        let mut t = telemetry(None);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        for k in 0..20u64 {
+            let c = tx
+                .encode(&Message::PumpCommand(PumpCommand { speed_rad_s: 1.0, enable: true }))
+                .unwrap_or_else(|e| panic!("{e}"));
+            t.on_frame(k, 0.0, &c, &mut out);
+        }
+        let counters: Vec<u8> = out
+            .iter()
+            .filter_map(|s| match &s.payload {
+                Payload::Command(c) => Some(c.counter),
+                _ => None,
+            })
+            .collect();
+        let wire: Vec<u8> = (0..20u8).map(|k| k % (ehps_protocol::e2e::COUNTER_MAX + 1)).collect();
+        assert_eq!(counters, wire);
     }
 
     #[test]
@@ -294,11 +303,11 @@ mod tests {
         t.on_frame(999_500, 0.0, &bad, &mut out);
         out.clear();
         t.statistics(1_000_000, 0.0, 7, &mut out);
-        let v: serde_json::Value = serde_json::from_str(&out[0].payload).unwrap_or_default();
-        assert!((v["frames_per_s"]["0x101"].as_f64().unwrap_or(0.0) - 1001.0).abs() < 1.0, "{v}");
+        let Some(Payload::Bus(b)) = out.first().map(|s| &s.payload) else { panic!("{out:?}") };
+        assert!((b.frames_per_s.get("0x101").copied().unwrap_or(0.0) - 1001.0).abs() < 1.0, "{b:?}");
         // 1001 frames of 135 worst-case bits in 1 s at 1 Mbit/s
-        assert!((v["bus_load"].as_f64().unwrap_or(0.0) - 0.135).abs() < 0.001, "{v}");
-        assert_eq!(v["frames_by_class"]["bad_crc"], 1);
-        assert_eq!(v["queue_drops"], 7);
+        assert!((b.bus_load - 0.135).abs() < 0.001, "{b:?}");
+        assert_eq!(b.frames_by_class.bad_crc, 1);
+        assert_eq!(b.queue_drops, 7);
     }
 }

@@ -1,6 +1,9 @@
 //! The Zenoh configuration: secure by default (peer mode, multicast and gossip scouting off,
 //! listening on 127.0.0.1 only); remote exposure is explicit (`--listen tcp/0.0.0.0:7447`, or a
 //! Zenoh json5 configuration file with TLS and access control).
+//!
+//! What it does not do: open a session, check that an endpoint is reachable, or write TLS and
+//! access control itself (those come only with a configuration file).
 
 use std::path::PathBuf;
 

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use ehps_bus::{InProcessBus, Transport};
 use ehps_protocol::*;
+use ehps_telemetry::schema::{Key, Payload};
 use ehps_telemetry::telemetry::TelemetryConfig;
 use ehps_telemetry::zconfig::loopback;
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
@@ -78,48 +79,43 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
         script.send(&tx.encode(m).unwrap()).await.unwrap();
     }
     script.send(&CanFrame::new(0x101, &[0xFF; 8]).unwrap()).await.unwrap(); // bad CRC
-    let mut seen: BTreeMap<String, Vec<serde_json::Value>> = BTreeMap::new();
+    let mut seen: BTreeMap<Key, Vec<Payload>> = BTreeMap::new();
     let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
-    while tokio::time::Instant::now() < deadline && !seen.contains_key("ehps/t1/bus") {
+    while tokio::time::Instant::now() < deadline && !seen.contains_key(&Key::Bus) {
         if let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(200), sub.recv_async()).await {
-            let key = sample.key_expr().as_str().to_string();
-            let text = sample.payload().try_to_string().unwrap().into_owned();
-            if key.ends_with("/raw") {
-                assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::TEXT_PLAIN);
-                seen.entry(key).or_default().push(serde_json::Value::String(text));
+            let name = sample.key_expr().as_str().to_string();
+            let key = name.strip_prefix("ehps/t1/").and_then(Key::from_suffix).unwrap_or_else(|| panic!("{name}"));
+            let encoding = if key == Key::Raw {
+                zenoh::bytes::Encoding::TEXT_PLAIN
             } else {
-                assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON, "{key}");
-                seen.entry(key).or_default().push(serde_json::from_str(&text).unwrap());
-            }
+                zenoh::bytes::Encoding::APPLICATION_JSON
+            };
+            assert_eq!(sample.encoding(), &encoding, "{name}");
+            let payload = Payload::decode(key, &sample.payload().to_bytes()).unwrap_or_else(|e| panic!("{name}: {e}"));
+            seen.entry(key).or_default().push(payload);
         }
     }
     stop.notify_one();
     task.await.unwrap().unwrap();
-    let one = |k: &str| {
-        seen.get(&format!("ehps/t1/{k}")).and_then(|v| v.first()).cloned().unwrap_or_else(|| panic!("no {k}: {seen:?}"))
-    };
-    let s = one("sensors");
-    assert_eq!(
-        (s["x_m"].as_f64(), s["p1_pa"].as_f64(), s["p2_pa"].as_f64(), s["counter"].as_u64()),
-        (Some(0.25), Some(1.0e5), Some(2.5e5), Some(0))
-    );
-    assert!(s["t_s"].as_f64().unwrap() > 1.7e9);
-    let c = one("command");
-    assert_eq!((c["speed_rad_s"].as_f64(), c["enable"].as_bool()), (Some(-12.5), Some(true)));
-    let d = one("controller");
-    assert_eq!(d["algorithm"], "proposed");
-    assert!(
-        (d["error_m"].as_f64().unwrap() + 0.0012).abs() < 1e-6 && (d["x_ref_m"].as_f64().unwrap() - 0.3).abs() < 1e-5
-    );
-    assert_eq!(d["outer_gains"]["k"].as_f64(), Some(50.0));
-    assert_eq!(d["inner_gains"]["k"].as_f64(), Some(75.0));
-    let p = one("status/plant");
-    assert_eq!((p["state"].as_str(), p["faults"][0].as_str()), (Some("safe_stop"), Some("command_timeout")));
-    assert_eq!(one("status/controller")["state"], "running");
-    assert_eq!(seen["ehps/t1/raw"].len(), 8, "every frame as candump text, the bad one too");
-    let b = one("bus");
-    assert_eq!(b["frames_by_class"]["bad_crc"], 1);
-    assert!(b["frames_per_s"]["0x101"].as_f64().unwrap() > 0.0);
+    let one = |k: Key| seen.get(&k).and_then(|v| v.first()).cloned().unwrap_or_else(|| panic!("no {k:?}: {seen:?}"));
+    let Payload::Sensors(s) = one(Key::Sensors) else { unreachable!("decoded under its key") };
+    assert_eq!((s.x_m, s.p1_pa, s.p2_pa, s.counter, s.lost_frames), (0.25, 1.0e5, 2.5e5, 0, 0));
+    assert!(s.t_s > 1.7e9);
+    let Payload::Command(c) = one(Key::Command) else { unreachable!() };
+    assert_eq!((c.speed_rad_s, c.enable), (-12.5, true));
+    let Payload::Controller(d) = one(Key::Controller) else { unreachable!() };
+    assert_eq!(d.algorithm, AlgorithmId::Proposed);
+    assert!((d.error_m + 0.0012).abs() < 1e-6 && (d.x_ref_m - 0.3).abs() < 1e-5);
+    assert_eq!(d.outer_gains.map(|g| g.k), Some(50.0));
+    assert_eq!(d.inner_gains.map(|g| g.k), Some(75.0));
+    let Payload::Status(p) = one(Key::StatusPlant) else { unreachable!() };
+    assert_eq!((p.node, p.state, p.faults), (NodeId::Plant, NodeState::SafeStop, vec!["command_timeout".to_string()]));
+    let Payload::Status(c) = one(Key::StatusController) else { unreachable!() };
+    assert_eq!((c.node, c.state), (NodeId::Controller, NodeState::Running));
+    assert_eq!(seen[&Key::Raw].len(), 8, "every frame as candump text, the bad one too");
+    let Payload::Bus(b) = one(Key::Bus) else { unreachable!() };
+    assert_eq!(b.frames_by_class.bad_crc, 1);
+    assert!(b.frames_per_s["0x101"] > 0.0);
     assert_eq!(counters.frames.load(Ordering::Relaxed), 8);
 }
 

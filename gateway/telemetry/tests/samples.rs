@@ -1,0 +1,126 @@
+//! The wire shape of every key, pinned: a scripted sequence of frames goes through the translator
+//! (sans IO, fixed clocks) and each sample's payload must equal `tests/golden/samples.json`.
+//! Payloads are compared as parsed JSON: field names, nesting, nulls and number types
+//! (`1.0` is not `1`) count, the order of fields within an object does not.
+//!
+//! The golden file was first written by the translator that assembled payloads with
+//! `serde_json::json!`, before the typed schema; it changes only on purpose. Regenerate with
+//! `UPDATE_GOLDEN=1 cargo test -p ehps-telemetry --test samples`.
+#![allow(clippy::unwrap_used)]
+
+use std::path::Path;
+
+use ehps_protocol::*;
+use ehps_telemetry::telemetry::{Key, Sample, Telemetry, TelemetryConfig};
+
+fn payload_text(sample: &Sample) -> String {
+    sample.payload.to_text()
+}
+
+/// Every kind of sample: each message, a frame lost before one (the counter jumps), a repeated
+/// counter, a bad CRC, an unknown identifier, a `Sync` (raw only), gains before and after the
+/// diagnostics, both status nodes with and without faults, and one bus statistics window.
+fn scripted() -> Vec<Sample> {
+    let ids = CanIds::default();
+    let mut t = Telemetry::new(TelemetryConfig {
+        ids: ids.clone(),
+        bitrate: 500_000.0,
+        max_rate_hz: None,
+        interface: "vcan0".into(),
+    });
+    let mut tx = E2eSender::new(ids.clone());
+    let mut frames = Vec::new();
+    let sensors = Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1.0e5, p2_pa: 2.5e5 });
+    frames.push(tx.encode(&sensors).unwrap());
+    frames.push(tx.encode(&Message::PumpCommand(PumpCommand { speed_rad_s: -12.5, enable: true })).unwrap());
+    let diag = Message::ControllerDiag(ControllerDiag {
+        algorithm: AlgorithmId::Bsmc,
+        x_ref_m: 0.3,
+        error_m: -0.0012,
+        sliding_surface_m_s: 0.01,
+    });
+    frames.push(tx.encode(&diag).unwrap()); // no gains seen yet: both null
+    frames.push(tx.encode(&Message::OuterGains(GainPair { k: 50.0, eta: 0.05 })).unwrap());
+    frames.push(tx.encode(&diag).unwrap()); // outer only
+    frames.push(tx.encode(&Message::InnerGains(GainPair { k: 75.0, eta: 0.001 })).unwrap());
+    frames.push(tx.encode(&diag).unwrap()); // both
+    let _lost = tx.encode(&sensors).unwrap();
+    let after_loss = tx.encode(&Message::Sensors(Sensors { x_m: 0.5, p1_pa: 0.0, p2_pa: 399.99e5 })).unwrap();
+    frames.push(after_loss); // lost_frames 1
+    frames.push(after_loss); // repeated counter: raw only
+    frames.push(tx.encode(&Message::PumpCommand(PumpCommand { speed_rad_s: 0.0, enable: false })).unwrap());
+    frames.push(tx.encode(&Message::Sync(Sync { step: 123_456 })).unwrap()); // raw only
+    frames.push(
+        tx.encode(&Message::Status(Status { node: NodeId::Plant, state: NodeState::SafeStop, fault_code: 2 })).unwrap(),
+    );
+    frames.push(
+        tx.encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Fault, fault_code: 0x1D }))
+            .unwrap(),
+    );
+    frames.push(
+        tx.encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Running, fault_code: 0 }))
+            .unwrap(),
+    );
+    frames.push(CanFrame::new(0x101, &[0xFF; 8]).unwrap()); // bad CRC
+    frames.push(CanFrame::new(0x7FF, &[1, 2, 3]).unwrap()); // unknown identifier
+    let mut out = Vec::new();
+    t.statistics(0, 1_700_000_000.0, 0, &mut out); // opens the window
+    for (i, f) in frames.iter().enumerate() {
+        let i = i as u64;
+        t.on_frame(1_000 * i, 1_700_000_000.0 + 0.001_25 * i as f64, f, &mut out);
+    }
+    t.statistics(500_000, 1_700_000_000.5, 3, &mut out); // under a second: nothing
+    t.statistics(1_250_000, 1_700_000_001.25, 3, &mut out);
+    out
+}
+
+fn generated() -> serde_json::Value {
+    let rows: Vec<serde_json::Value> = scripted()
+        .iter()
+        .map(|s| {
+            let text = payload_text(s);
+            let payload = if s.key == Key::Raw {
+                serde_json::Value::String(text)
+            } else {
+                serde_json::from_str(&text).unwrap_or_else(|e| panic!("{:?}: {e}: {text}", s.key))
+            };
+            serde_json::json!({ "key": s.key.suffix(), "payload": payload })
+        })
+        .collect();
+    serde_json::Value::Array(rows)
+}
+
+#[test]
+fn every_key_keeps_its_wire_shape() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/samples.json");
+    let generated = generated();
+    if std::env::var_os("UPDATE_GOLDEN").is_some() {
+        std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+        std::fs::write(&path, serde_json::to_string_pretty(&generated).unwrap() + "\n").unwrap();
+        return;
+    }
+    let on_disk: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_default()).unwrap_or_default();
+    let (want, got) = (on_disk.as_array().cloned().unwrap_or_default(), generated.as_array().cloned().unwrap());
+    for (i, (w, g)) in want.iter().zip(&got).enumerate() {
+        assert_eq!(g, w, "sample {i} differs from {}", path.display());
+    }
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "{} has {} samples, the translator made {}; if that is on purpose, run \
+         UPDATE_GOLDEN=1 cargo test -p ehps-telemetry --test samples",
+        path.display(),
+        want.len(),
+        got.len()
+    );
+}
+
+/// Every key appears in the script, so the golden file pins all of them.
+#[test]
+fn the_script_covers_every_key() {
+    let samples = scripted();
+    for key in Key::ALL {
+        assert!(samples.iter().any(|s| s.key == key), "{key:?} missing from the script");
+    }
+}

@@ -1,0 +1,23 @@
+//! `gateway` as a user runs it with bad usage: each mistake is exit code 2 with a message that
+//! says what to fix, before anything starts.
+#![allow(clippy::unwrap_used)]
+
+use ehps_integration_tests::{assert_usage_error, write_file};
+
+#[test]
+fn an_unknown_or_plural_algorithm_in_the_demo_is_a_usage_error() {
+    let args = |a: &str| vec!["demo".to_string(), "--algorithm".into(), a.into(), "--duration".into(), "0.1".into()];
+    assert_usage_error("gateway", &args("fuzzy"), "invalid value 'fuzzy'");
+    assert_usage_error("gateway", &args("all"), "takes one algorithm");
+}
+
+#[test]
+fn gateway_run_takes_the_shared_bus_arguments_and_refuses_send_side_faults() {
+    let dir = tempfile::tempdir().unwrap();
+    let send_side = write_file(dir.path(), "send.toml", "drop = 0.1\n");
+    let args = vec!["run".to_string(), "--bus".into(), "vcan9".into(), "--faults".into(), send_side];
+    assert_usage_error("gateway", &args, "side = \"receive\"");
+    let bad = write_file(dir.path(), "bad.toml", "side = \"receive\"\ndrop = 2.0\n");
+    let args = vec!["run".to_string(), "--bus".into(), "vcan9".into(), "--faults".into(), bad];
+    assert_usage_error("gateway", &args, "must be in [0, 1]");
+}
