@@ -66,4 +66,11 @@ impl BusError {
     pub fn is_transient(&self) -> bool {
         !matches!(self, BusError::Closed | BusError::Record { .. })
     }
+
+    /// True only for a failing socket, which a reopen may fix. An error frame reports the bus's
+    /// state (the socket is fine: reopening it would only drop the frames queued), a full queue
+    /// wants time, a lagging in-process receiver has already lost what it lost.
+    pub fn needs_reopen(&self) -> bool {
+        matches!(self, BusError::Io { .. })
+    }
 }

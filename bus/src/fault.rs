@@ -181,6 +181,10 @@ impl<T: Transport> Transport for FaultInjector<T> {
     fn interface(&self) -> &str {
         self.inner.interface()
     }
+
+    fn foreign(&self) -> crate::ForeignCounts {
+        self.inner.foreign()
+    }
 }
 
 #[cfg(test)]

@@ -51,6 +51,23 @@ pub trait Transport {
     }
     /// The interface name, as in candump logs.
     fn interface(&self) -> &str;
+    /// Foreign traffic counted and dropped, and reopens, so far. The default: none.
+    fn foreign(&self) -> ForeignCounts {
+        ForeignCounts::default()
+    }
+}
+
+/// What a transport counted and dropped as not ours, and how often it reopened its socket.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ForeignCounts {
+    /// Extended-ID data frames (J1939, CANopen with 29-bit IDs).
+    pub extended: u64,
+    /// Remote frames.
+    pub remote: u64,
+    /// Error frames (also reported as bus trouble).
+    pub error_frames: u64,
+    /// Times the socket was reopened after a failure.
+    pub reopens: u64,
 }
 
 /// Either transport, so that binaries pick one at run time without boxing.
@@ -87,6 +104,12 @@ impl Transport for AnyTransport {
             AnyTransport::InProcess(t) => t.interface(),
         }
     }
+    fn foreign(&self) -> ForeignCounts {
+        match self {
+            AnyTransport::SocketCan(t) => t.foreign(),
+            AnyTransport::InProcess(t) => t.foreign(),
+        }
+    }
 }
 
 impl<T: Transport> Transport for &mut T {
@@ -101,5 +124,8 @@ impl<T: Transport> Transport for &mut T {
     }
     fn interface(&self) -> &str {
         (**self).interface()
+    }
+    fn foreign(&self) -> ForeignCounts {
+        (**self).foreign()
     }
 }

@@ -78,4 +78,8 @@ impl<T: Transport> Transport for Recorder<T> {
     fn interface(&self) -> &str {
         self.inner.interface()
     }
+
+    fn foreign(&self) -> crate::ForeignCounts {
+        self.inner.foreign()
+    }
 }

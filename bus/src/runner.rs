@@ -23,6 +23,8 @@ pub struct RunReport {
     pub bus_errors: u64,
     /// From a frame's arrival (when `recv` returned) to the last frame it caused being sent.
     pub reaction: LatencyHistogram,
+    /// Foreign traffic the transport counted and dropped, and its reopens.
+    pub foreign: crate::ForeignCounts,
 }
 
 const BACKOFF_MIN: Duration = Duration::from_micros(100);
@@ -96,8 +98,8 @@ fn drain<N: Node>(node: &mut N, on_event: &mut impl FnMut(NodeEvent<N::Step>)) {
 /// queues is handed to `on_event` after the call that queued it (pass `|_| {}` to ignore them).
 ///
 /// Transient trouble (error frames, buffer full, a lagging receiver, a socket error) is logged,
-/// reported to the node (`Status` shows it) and retried with exponential backoff from 100 µs to
-/// 1 s, reopening the socket; it never ends the run by itself.
+/// reported to the node (`Status` shows it) and, but for error frames, retried with exponential
+/// backoff from 100 µs to 1 s; only a failing socket is reopened. It never ends the run by itself.
 pub async fn run_node<N: Node, T: Transport>(
     node: &mut N,
     transport: &mut T,
@@ -174,12 +176,22 @@ pub async fn run_node<N: Node, T: Transport>(
                 }
                 Err(e) if e.is_transient() => {
                     report.bus_errors += 1;
+                    let first = !in_trouble;
                     enter_trouble(&mut in_trouble, node);
-                    tracing::warn!("{}: {e}; recovering in {backoff:?}", transport.interface());
+                    if matches!(e, BusError::ErrorFrame { .. }) {
+                        // the bus's state, reported; the socket is fine and its queue is kept
+                        if first {
+                            tracing::warn!("{}: {e}", transport.interface());
+                        }
+                        continue;
+                    }
+                    tracing::warn!("{}: {e}; retrying in {backoff:?}", transport.interface());
                     tokio::time::sleep(backoff).await;
                     backoff = (backoff * 2).min(BACKOFF_MAX);
-                    if let Err(e) = transport.recover().await {
-                        tracing::warn!("{}: {e}", transport.interface());
+                    if e.needs_reopen() {
+                        if let Err(e) = transport.recover().await {
+                            tracing::warn!("{}: {e}", transport.interface());
+                        }
                     }
                 }
                 Err(e) => break Err(e),
@@ -190,9 +202,11 @@ pub async fn run_node<N: Node, T: Transport>(
                     Ok(()) => {}
                     Err(e) if e.is_transient() => {
                         enter_trouble(&mut in_trouble, node);
-                        tracing::warn!("{}: {e}; reopening", transport.interface());
-                        if let Err(e) = transport.recover().await {
-                            tracing::warn!("{}: {e}", transport.interface());
+                        tracing::warn!("{}: {e}", transport.interface());
+                        if e.needs_reopen() {
+                            if let Err(e) = transport.recover().await {
+                                tracing::warn!("{}: {e}", transport.interface());
+                            }
                         }
                     }
                     Err(e) => break Err(e),
@@ -203,6 +217,7 @@ pub async fn run_node<N: Node, T: Transport>(
     node.on_shutdown(now_us(), &mut out);
     let last = flush(transport, &mut out, &mut report).await;
     drain(node, &mut on_event);
+    report.foreign = transport.foreign();
     result?;
     last?;
     Ok(report)
@@ -231,4 +246,77 @@ pub async fn run_pair<L: Node, TL: Transport, F: Node, TF: Transport>(
         on_follower_event,
     );
     tokio::join!(lead, follow)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ehps_protocol::NodeEvent;
+
+    /// Hands out scripted receive results, then waits forever; counts reopens.
+    struct Scripted {
+        script: std::collections::VecDeque<Result<CanFrame, BusError>>,
+        reopens: u32,
+    }
+
+    impl Transport for Scripted {
+        async fn send(&mut self, _frame: &CanFrame) -> Result<(), BusError> {
+            Ok(())
+        }
+        async fn recv(&mut self) -> Result<CanFrame, BusError> {
+            match self.script.pop_front() {
+                Some(r) => r,
+                None => std::future::pending().await,
+            }
+        }
+        async fn recover(&mut self) -> Result<(), BusError> {
+            self.reopens += 1;
+            Ok(())
+        }
+        fn interface(&self) -> &str {
+            "scripted"
+        }
+    }
+
+    /// Counts frames and trouble reports.
+    #[derive(Default)]
+    struct Counting {
+        frames: u32,
+        trouble: Vec<bool>,
+    }
+
+    impl Node for Counting {
+        type Step = ();
+        fn on_frame(&mut self, _: u64, _: &CanFrame, _: &mut Vec<CanFrame>) {
+            self.frames += 1;
+        }
+        fn on_timer(&mut self, _: u64, _: &mut Vec<CanFrame>) {}
+        fn next_deadline_us(&self) -> Option<u64> {
+            None
+        }
+        fn on_shutdown(&mut self, _: u64, _: &mut Vec<CanFrame>) {}
+        fn on_bus_trouble(&mut self, recovered: bool) {
+            self.trouble.push(recovered);
+        }
+        fn poll_event(&mut self) -> Option<NodeEvent<()>> {
+            None
+        }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn only_a_failing_socket_is_reopened() {
+        let frame = CanFrame::new(0x101, &[0; 8]).unwrap_or_else(|e| panic!("{e}"));
+        let error_frame = || BusError::ErrorFrame { interface: "s".into(), description: "bus-off".into() };
+        let io = BusError::Io { interface: "s".into(), source: std::io::Error::other("gone") };
+        let script = [Err(error_frame()), Err(error_frame()), Ok(frame), Err(io), Ok(frame)];
+        let mut transport = Scripted { script: script.into_iter().collect(), reopens: 0 };
+        let mut node = Counting::default();
+        let report = run_node(&mut node, &mut transport, tokio::time::sleep(Duration::from_secs(5)), |_| {})
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(node.frames, 2, "no frame lost to the trouble");
+        assert_eq!(transport.reopens, 1, "error frames left the socket alone; the I/O error reopened it");
+        assert_eq!(node.trouble, [false, true, false, true], "each spell of trouble reported once, then its end");
+        assert_eq!(report.bus_errors, 3);
+    }
 }

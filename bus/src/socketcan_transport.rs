@@ -1,17 +1,23 @@
 //! SocketCAN through the socketcan crate's tokio socket: any interface (`vcan0`, `can0`), error
 //! frames enabled so that bus-off and error-passive states reach the logs and `Status`.
+//!
+//! Foreign traffic is not trouble: on a bus shared with J1939 or CANopen devices, extended-ID and
+//! remote frames are counted and dropped here, never passed on as errors (which would make the
+//! runner back off). Error frames are counted and reported (`BusError::ErrorFrame`, shown as
+//! `BUS_ERROR` in `Status`), but the socket is fine and is not reopened.
 
 use ehps_protocol::CanFrame;
 use socketcan::tokio::CanSocket;
 use socketcan::{EmbeddedFrame, Id, SocketOptions, StandardId};
 
-use crate::{BusError, Transport};
+use crate::{BusError, ForeignCounts, Transport};
 
 /// A SocketCAN socket on one interface.
 #[derive(Debug)]
 pub struct SocketCan {
     interface: String,
     socket: CanSocket,
+    foreign: ForeignCounts,
 }
 
 impl SocketCan {
@@ -20,7 +26,7 @@ impl SocketCan {
         let open_error = |source| BusError::Open { interface: interface.to_string(), source };
         let socket = CanSocket::open(interface).map_err(open_error)?;
         socket.set_error_filter_accept_all().map_err(open_error)?;
-        Ok(Self { interface: interface.to_string(), socket })
+        Ok(Self { interface: interface.to_string(), socket, foreign: ForeignCounts::default() })
     }
 
     fn io(&self, source: std::io::Error) -> BusError {
@@ -42,28 +48,31 @@ impl Transport for SocketCan {
     }
 
     async fn recv(&mut self) -> Result<CanFrame, BusError> {
-        let frame = self.socket.read_frame().await.map_err(|e| self.io(e))?;
-        match frame {
-            socketcan::CanFrame::Data(d) => match d.id() {
-                Id::Standard(id) => CanFrame::new(u32::from(id.as_raw()), d.data())
-                    .map_err(|_| BusError::Unsupported { interface: self.interface.clone(), what: "frame" }),
-                Id::Extended(_) => {
-                    Err(BusError::Unsupported { interface: self.interface.clone(), what: "extended frame" })
+        loop {
+            // cancel-safe: a frame is either still in the socket or returned whole
+            let frame = self.socket.read_frame().await.map_err(|e| self.io(e))?;
+            match classify(frame) {
+                Incoming::Frame(f) => return Ok(f),
+                Incoming::Extended => self.foreign.extended += 1,
+                Incoming::Remote => self.foreign.remote += 1,
+                Incoming::Error(description) => {
+                    self.foreign.error_frames += 1;
+                    return Err(BusError::ErrorFrame { interface: self.interface.clone(), description });
                 }
-            },
-            socketcan::CanFrame::Remote(_) => {
-                Err(BusError::Unsupported { interface: self.interface.clone(), what: "remote frame" })
-            }
-            socketcan::CanFrame::Error(e) => {
-                Err(BusError::ErrorFrame { interface: self.interface.clone(), description: e.into_error().to_string() })
             }
         }
     }
 
     async fn recover(&mut self) -> Result<(), BusError> {
         let fresh = Self::open(&self.interface)?;
+        let foreign = self.foreign;
         *self = fresh;
+        self.foreign = ForeignCounts { reopens: foreign.reopens + 1, ..foreign };
         Ok(())
+    }
+
+    fn foreign(&self) -> ForeignCounts {
+        self.foreign
     }
 
     fn interface(&self) -> &str {
@@ -71,9 +80,49 @@ impl Transport for SocketCan {
     }
 }
 
+/// What one received SocketCAN frame is to this project.
+#[derive(Debug, PartialEq)]
+enum Incoming {
+    /// A classic standard-ID data frame.
+    Frame(CanFrame),
+    /// Someone else's extended-ID data frame (J1939, say).
+    Extended,
+    /// A remote request.
+    Remote,
+    /// An error frame, decoded.
+    Error(String),
+}
+
+fn classify(frame: socketcan::CanFrame) -> Incoming {
+    match frame {
+        socketcan::CanFrame::Data(d) => match d.id() {
+            // a standard ID is at most 0x7FF and a classic frame at most 8 bytes, so this holds
+            Id::Standard(id) => {
+                CanFrame::new(u32::from(id.as_raw()), d.data()).map_or(Incoming::Remote, Incoming::Frame)
+            }
+            Id::Extended(_) => Incoming::Extended,
+        },
+        socketcan::CanFrame::Remote(_) => Incoming::Remote,
+        socketcan::CanFrame::Error(e) => Incoming::Error(e.into_error().to_string()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn foreign_frames_are_told_apart_from_ours() {
+        use socketcan::ExtendedId;
+        let ours = socketcan::CanFrame::new(StandardId::new(0x101).unwrap(), &[1, 2, 3]).unwrap();
+        assert_eq!(classify(ours), Incoming::Frame(CanFrame::new(0x101, &[1, 2, 3]).unwrap()));
+        let j1939 = socketcan::CanFrame::new(ExtendedId::new(0x18FEF100).unwrap(), &[0; 8]).unwrap();
+        assert_eq!(classify(j1939), Incoming::Extended);
+        let rtr = socketcan::CanFrame::new_remote(StandardId::new(0x101).unwrap(), 2).unwrap();
+        assert_eq!(classify(rtr), Incoming::Remote);
+        let err = socketcan::CanFrame::Error(socketcan::CanErrorFrame::new_error(0x40, &[0; 8]).unwrap());
+        assert!(matches!(classify(err), Incoming::Error(_)));
+    }
 
     #[tokio::test]
     async fn a_missing_interface_is_a_clear_error() {
