@@ -30,7 +30,9 @@ fn report(what: &str, h: &LatencyHistogram) {
 }
 
 async fn probe(mut plant: impl Transport, mut controller: impl Transport + Send + 'static, periods: u64, label: &str) {
-    let node_config = ControllerNodeConfig::default();
+    // armed at start; a watchdog of a second, since this machine stalls for tens of ms now and
+    // then and a trip latches (the probe waits for enabled commands)
+    let node_config = ControllerNodeConfig { arm: true, watchdog_periods: 1000, ..ControllerNodeConfig::default() };
     let mut node = ControllerNode::new(
         AlgorithmId::Proposed,
         &ControllerConfig::default(),

@@ -89,6 +89,41 @@ enum Command {
     },
     /// Plant emulator, controller and gateway together in real time, with telemetry on Zenoh.
     Demo(DemoArgs),
+    /// The real-time loop (plant emulator and controller, in-process bus) for a bounded time:
+    /// missed periods, sequence errors, trips, reaction times, resident-set growth.
+    Soak(SoakArgs),
+}
+
+/// Arguments of `gateway soak`.
+#[derive(Debug, clap::Args)]
+struct SoakArgs {
+    /// How long, minutes of wall time.
+    #[arg(long, default_value_t = 1.0)]
+    minutes: f64,
+    /// Control rate, Hz (a divisor of 10 000).
+    #[arg(long, default_value_t = 1000.0)]
+    rate: f64,
+    /// Algorithm to run.
+    #[arg(long, value_enum, default_value = "proposed")]
+    algorithm: AlgorithmArg,
+    /// Where the report (soak.json) goes.
+    #[arg(long, default_value = "target/soak")]
+    out: PathBuf,
+}
+
+fn soak(common: &CommonArgs, args: &SoakArgs) -> anyhow::Result<()> {
+    let options = ehps_rig::soak::SoakOptions {
+        algorithm: args.algorithm.one("gateway soak")?,
+        duration_s: args.minutes * 60.0,
+        rate_hz: args.rate,
+    };
+    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    let report = ehps_rig::soak::run(common, &options)?;
+    let json = serde_json::to_string_pretty(&report)?;
+    let path = args.out.join("soak.json");
+    std::fs::write(&path, json.clone() + "\n").with_context(|| format!("cannot write {}", path.display()))?;
+    println!("{json}");
+    Ok(())
 }
 
 /// Arguments of `gateway demo`.
@@ -182,6 +217,7 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run { bus, telemetry } => run(bus, telemetry),
         Command::Demo(args) => demo(&cli.common, args),
+        Command::Soak(args) => soak(&cli.common, args),
     };
     ehps_cli::exit_with(result)
 }

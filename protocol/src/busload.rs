@@ -21,11 +21,20 @@ pub struct Schedule {
     pub diag_rate_hz: f64,
     /// `Sync` once per period (lock-step runs only, on a virtual bus).
     pub sync_every_period: bool,
+    /// `RigCommand` frames per second: event-driven (cycle time 0), so 0 in the nominal schedule;
+    /// an operator's command is one or two frames now and then.
+    pub rig_command_rate_hz: f64,
 }
 
 impl Default for Schedule {
     fn default() -> Self {
-        Self { control_rate_hz: 1000.0, status_rate_hz: 10.0, diag_rate_hz: 50.0, sync_every_period: false }
+        Self {
+            control_rate_hz: 1000.0,
+            status_rate_hz: 10.0,
+            diag_rate_hz: 50.0,
+            sync_every_period: false,
+            rig_command_rate_hz: f64::from(spec::RIG_COMMAND.cycle_time_ms),
+        }
     }
 }
 
@@ -44,6 +53,7 @@ impl Schedule {
     /// Worst-case bits per second of everything the schedule sends.
     pub fn total_bits_per_s(&self) -> f64 {
         self.loop_bits_per_s()
+            + self.rig_command_rate_hz * bits(&spec::RIG_COMMAND)
             + self.status_rate_hz * (bits(&spec::STATUS_PLANT) + bits(&spec::STATUS_CONTROLLER))
             + self.diag_rate_hz
                 * (bits(&spec::CONTROLLER_DIAG)
@@ -72,6 +82,7 @@ mod tests {
         assert_eq!(worst_case_frame_bits(8), 135);
         assert_eq!(worst_case_frame_bits(0), 55);
         assert_eq!(worst_case_frame_bits(5), 105);
+        assert_eq!(worst_case_frame_bits(spec::RIG_COMMAND.dlc), 85);
     }
 
     #[test]
@@ -80,5 +91,10 @@ mod tests {
         let loop_load = s.loop_load(1.0e6);
         assert!((loop_load - 0.240).abs() < 1e-9, "{loop_load}");
         assert!(s.total_load(1.0e6) < 0.35, "{}", s.total_load(1.0e6));
+        // the figure the README quotes; RigCommand is event-driven and adds nothing nominal
+        assert!((s.total_load(1.0e6) - 0.26215).abs() < 1e-9, "{}", s.total_load(1.0e6));
+        assert_eq!(s.rig_command_rate_hz, 0.0);
+        let busy = Schedule { rig_command_rate_hz: 10.0, ..s };
+        assert!((busy.total_bits_per_s() - s.total_bits_per_s() - 850.0).abs() < 1e-9);
     }
 }

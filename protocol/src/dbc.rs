@@ -7,7 +7,7 @@ use crate::signal::RawKind;
 use crate::spec::MessageKind;
 
 /// The nodes of the bus, as in the DBC's `BU_` line.
-pub const NODES: [&str; 3] = ["Plant", "Controller", "Gateway"];
+pub const NODES: [&str; 4] = ["Plant", "Controller", "Gateway", "Operator"];
 
 /// The DBC text for the default identifiers.
 pub fn generate() -> String {
@@ -47,10 +47,21 @@ pub fn generate() -> String {
         }
     }
     out.push_str("BA_DEF_ BO_ \"GenMsgCycleTime\" INT 0 65535;\n");
+    out.push_str("BA_DEF_ BO_ \"E2EDataIDList\" STRING ;\n");
     out.push_str("BA_DEF_DEF_ \"GenMsgCycleTime\" 0;\n");
+    out.push_str("BA_DEF_DEF_ \"E2EDataIDList\" \"\";\n");
     for kind in MessageKind::ALL {
         let m = kind.spec();
         let _ = writeln!(out, "BA_ \"GenMsgCycleTime\" BO_ {} {};", m.default_id, m.cycle_time_ms);
+    }
+    // AUTOSAR E2E profile 2's DataIDList of each protected message, DataIDList[0] first, as 16
+    // two-digit hex numbers
+    for kind in MessageKind::ALL {
+        let m = kind.spec();
+        if let Some(list) = m.e2e_data_id_list {
+            let hex: Vec<String> = list.iter().map(|b| format!("{b:02X}")).collect();
+            let _ = writeln!(out, "BA_ \"E2EDataIDList\" BO_ {} \"{}\";", m.default_id, hex.join(" "));
+        }
     }
     for kind in MessageKind::ALL {
         let m = kind.spec();

@@ -34,7 +34,7 @@ pub enum ProtocolError {
         /// The frame's length.
         got: u8,
     },
-    /// The E2E CRC in byte 0 does not match the one computed over data ID and payload.
+    /// The E2E CRC in byte 0 does not match the one computed over payload and data ID.
     #[error("{message}: bad CRC 0x{received:02X}, computed 0x{computed:02X}")]
     BadCrc {
         /// Message name as in the DBC.
@@ -44,13 +44,34 @@ pub enum ProtocolError {
         /// CRC computed by the receiver.
         computed: u8,
     },
-    /// The alive counter equals the previous frame's: the sender is stuck or the frame is a replay.
-    #[error("{message}: alive counter {counter} repeated")]
+    /// The counter equals the last accepted frame's (AUTOSAR's REPEATED: no new data): the
+    /// sender is stuck or the frame is a copy.
+    #[error("{message}: counter {counter} repeated (no new data)")]
     RepeatedCounter {
         /// Message name as in the DBC.
         message: &'static str,
         /// The repeated counter value.
         counter: u8,
+    },
+    /// The counter jumped by more than the receiver's `max_delta_counter` since the last accepted
+    /// frame (AUTOSAR's WRONGSEQUENCE): too many frames lost, or a stale or replayed frame. The
+    /// frame is not used and the receiver's history stays as it was.
+    #[error("{message}: counter {counter} after {previous} jumps by more than {max_delta_counter} (wrong sequence)")]
+    WrongSequence {
+        /// Message name as in the DBC.
+        message: &'static str,
+        /// The counter of the last accepted frame.
+        previous: u8,
+        /// The counter received.
+        counter: u8,
+        /// The largest jump the receiver accepts.
+        max_delta_counter: u8,
+    },
+    /// An E2E receiver configuration outside what profile 2 allows.
+    #[error("e2e.max_delta_counter = {max_delta_counter} is outside 1..=15")]
+    BadE2eConfig {
+        /// The value given.
+        max_delta_counter: u8,
     },
     /// A signal's physical value lies outside its declared range (on decode), or cannot be
     /// represented (on encode).

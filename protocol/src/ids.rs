@@ -13,6 +13,8 @@ use crate::ProtocolError;
 pub struct CanIds {
     /// `Sync`.
     pub sync: u16,
+    /// `RigCommand`.
+    pub rig_command: u16,
     /// `PumpCommand`.
     pub pump_command: u16,
     /// `Sensors`.
@@ -34,6 +36,7 @@ impl Default for CanIds {
         let d = |k: MessageKind| k.spec().default_id;
         Self {
             sync: d(MessageKind::Sync),
+            rig_command: d(MessageKind::RigCommand),
             pump_command: d(MessageKind::PumpCommand),
             sensors: d(MessageKind::Sensors),
             controller_diag: d(MessageKind::ControllerDiag),
@@ -50,6 +53,7 @@ impl CanIds {
     pub fn id_of(&self, kind: MessageKind) -> u16 {
         match kind {
             MessageKind::Sync => self.sync,
+            MessageKind::RigCommand => self.rig_command,
             MessageKind::PumpCommand => self.pump_command,
             MessageKind::Sensors => self.sensors,
             MessageKind::ControllerDiag => self.controller_diag,
@@ -89,6 +93,8 @@ mod tests {
         let ids = CanIds::default();
         assert_eq!(ids.validate(), Ok(()));
         assert_eq!(ids.kind_of(0x101), Some(MessageKind::Sensors));
+        assert_eq!(ids.kind_of(0x0F0), Some(MessageKind::RigCommand));
+        assert!(ids.rig_command < ids.pump_command, "the operator's command wins arbitration");
         assert_eq!(ids.kind_of(0x555), None);
         let clash = CanIds { sensors: 0x100, ..CanIds::default() };
         assert!(matches!(clash.validate(), Err(ProtocolError::DuplicateId { id: 0x100, .. })));

@@ -3,10 +3,11 @@
 //! What it does: defines every message the plant emulator, the controller and the gateway exchange
 //! ([`spec`] holds each signal's layout, scale, unit and range once), encodes and decodes them as
 //! pure functions between typed messages in SI units and [`CanFrame`]s, protects the
-//! safety-relevant ones (`Sensors`, `PumpCommand`) with an E2E CRC and alive counter in the
-//! manner of AUTOSAR profile 11 ([`e2e`]), classifies every received frame ([`E2eReceiver`],
-//! [`FrameClass`]), generates `ehps.dbc` ([`dbc`]), computes worst-case bus load ([`busload`]) and
-//! reads and writes candump logs ([`candump`]).
+//! safety-relevant ones (`Sensors`, `PumpCommand`, `RigCommand`) with AUTOSAR E2E profile 2
+//! (CRC-8H2F over the payload and a data ID chosen by the counter, [`e2e`]), checks the counter
+//! sequence and classifies every received frame ([`E2eReceiver`], [`E2eConfig`], [`FrameClass`]),
+//! generates `ehps.dbc` ([`dbc`]), computes worst-case bus load ([`busload`]) and reads and writes
+//! candump logs ([`candump`]).
 //!
 //! What it does not do: open sockets, read clocks or spawn tasks. SocketCAN, the in-process bus
 //! and timing live in the binaries.
@@ -39,9 +40,9 @@ pub use error::ProtocolError;
 pub use frame::{CanFrame, MAX_STANDARD_ID};
 pub use ids::CanIds;
 pub use message::{
-    decode, encode, AlgorithmId, ControllerDiag, Decoded, GainPair, Message, NodeId, NodeState, PumpCommand, Sensors,
-    Status, Sync,
+    decode, encode, AlgorithmId, ControllerDiag, Decoded, GainPair, Message, NodeId, NodeState, PumpCommand,
+    RigCommand, RigCommandKind, Sensors, Status, Sync, TripCause,
 };
-pub use node::{EventQueue, Node, NodeEvent, StatusReporter};
-pub use receiver::{Checked, E2eReceiver, E2eSender, FrameClass};
+pub use node::{EventQueue, Node, NodeEvent, RigCommandReceiver, StatusReporter};
+pub use receiver::{Checked, E2eConfig, E2eReceiver, E2eSender, FrameClass};
 pub use spec::MessageKind;

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::e2e::{e2e_crc, COUNTER_MAX};
+use crate::e2e::p02_crc;
 use crate::ids::CanIds;
 use crate::signal::SignalSpec;
 use crate::spec::{self, MessageKind, MessageSpec, PA_PER_BAR};
@@ -48,21 +48,35 @@ impl NodeId {
     }
 }
 
-/// A node's state as reported in `Status`.
+/// A node's state as reported in `Status` (the discriminant is the `State` signal's value).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum NodeState {
     /// Starting, not yet in the loop.
-    Init,
+    Init = 0,
     /// In the loop.
-    Running,
+    Running = 1,
     /// A watchdog fired: pump stopped or stopping.
-    SafeStop,
-    /// Not able to run.
-    Fault,
+    SafeStop = 2,
+    /// Not able to run (a trip, latched until reset: `Status.TripCause` says why).
+    Fault = 3,
+    /// Not armed: zero command with `Enable` = 0.
+    Disabled = 4,
+    /// The plant is not ready: the controller holds.
+    Holding = 5,
 }
 
 impl NodeState {
+    /// Every state, in `State` value order.
+    pub const ALL: [NodeState; 6] = [
+        NodeState::Init,
+        NodeState::Running,
+        NodeState::SafeStop,
+        NodeState::Fault,
+        NodeState::Disabled,
+        NodeState::Holding,
+    ];
+
     /// Lower-case name, as in the DBC value table.
     pub fn name(self) -> &'static str {
         match self {
@@ -70,6 +84,75 @@ impl NodeState {
             NodeState::Running => "running",
             NodeState::SafeStop => "safe_stop",
             NodeState::Fault => "fault",
+            NodeState::Disabled => "disabled",
+            NodeState::Holding => "holding",
+        }
+    }
+}
+
+/// Why a node tripped, as reported in `Status.TripCause` (the discriminant is the signal's value).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TripCause {
+    /// Not tripped.
+    #[default]
+    None = 0,
+    /// No valid `Sensors` for the watchdog's periods.
+    SensorsTimeout = 1,
+    /// No valid `PumpCommand` for the watchdog's periods.
+    CommandTimeout = 2,
+    /// Bore-side pressure above its limit.
+    OverPressureP1 = 3,
+    /// Rod-side pressure above its limit.
+    OverPressureP2 = 4,
+    /// Position outside the allowed stroke.
+    OutOfStroke = 5,
+    /// Implausible position change between frames.
+    PositionJump = 6,
+    /// E2E counter out of sequence (frames not used).
+    WrongSequence = 7,
+    /// The plant reported a fault.
+    PlantFault = 8,
+    /// The control algorithm failed (non-finite output, say).
+    AlgorithmFault = 9,
+    /// A frame could not be encoded.
+    EncodeFailure = 10,
+    /// A speed beyond the pump's limit.
+    SpeedLimit = 11,
+}
+
+impl TripCause {
+    /// Every cause, in `TripCause` value order.
+    pub const ALL: [TripCause; 12] = [
+        TripCause::None,
+        TripCause::SensorsTimeout,
+        TripCause::CommandTimeout,
+        TripCause::OverPressureP1,
+        TripCause::OverPressureP2,
+        TripCause::OutOfStroke,
+        TripCause::PositionJump,
+        TripCause::WrongSequence,
+        TripCause::PlantFault,
+        TripCause::AlgorithmFault,
+        TripCause::EncodeFailure,
+        TripCause::SpeedLimit,
+    ];
+
+    /// snake_case name, as in the DBC value table, telemetry and logs.
+    pub fn name(self) -> &'static str {
+        match self {
+            TripCause::None => "none",
+            TripCause::SensorsTimeout => "sensors_timeout",
+            TripCause::CommandTimeout => "command_timeout",
+            TripCause::OverPressureP1 => "over_pressure_p1",
+            TripCause::OverPressureP2 => "over_pressure_p2",
+            TripCause::OutOfStroke => "out_of_stroke",
+            TripCause::PositionJump => "position_jump",
+            TripCause::WrongSequence => "wrong_sequence",
+            TripCause::PlantFault => "plant_fault",
+            TripCause::AlgorithmFault => "algorithm_fault",
+            TripCause::EncodeFailure => "encode_failure",
+            TripCause::SpeedLimit => "speed_limit",
         }
     }
 }
@@ -83,6 +166,43 @@ pub struct Status {
     pub state: NodeState,
     /// Bits of [`crate::spec::fault`].
     pub fault_code: u16,
+    /// Why the node tripped ([`TripCause::None`] unless it did; `none` when a serialised status
+    /// from before the field lacks it).
+    #[serde(default)]
+    pub trip_cause: TripCause,
+}
+
+/// What the operator asks of the rig (the discriminant is the `Command` signal's value).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RigCommandKind {
+    /// Arm: the controller may drive the pump.
+    Arm = 1,
+    /// Disarm: zero command with `Enable` = 0.
+    Disarm = 2,
+    /// Reset a latched trip (does not arm).
+    Reset = 3,
+}
+
+impl RigCommandKind {
+    /// Every command, in `Command` value order.
+    pub const ALL: [RigCommandKind; 3] = [RigCommandKind::Arm, RigCommandKind::Disarm, RigCommandKind::Reset];
+
+    /// Lower-case name, as in the DBC value table and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            RigCommandKind::Arm => "arm",
+            RigCommandKind::Disarm => "disarm",
+            RigCommandKind::Reset => "reset",
+        }
+    }
+}
+
+/// The operator's command to the controller and the plant (event-driven, E2E-protected).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RigCommand {
+    /// What to do.
+    pub command: RigCommandKind,
 }
 
 /// Which algorithm the controller runs.
@@ -177,6 +297,8 @@ pub struct Sync {
 pub enum Message {
     /// See [`Sync`].
     Sync(Sync),
+    /// See [`RigCommand`].
+    RigCommand(RigCommand),
     /// See [`PumpCommand`].
     PumpCommand(PumpCommand),
     /// See [`Sensors`].
@@ -196,6 +318,7 @@ impl Message {
     pub fn kind(&self) -> MessageKind {
         match self {
             Message::Sync(_) => MessageKind::Sync,
+            Message::RigCommand(_) => MessageKind::RigCommand,
             Message::PumpCommand(_) => MessageKind::PumpCommand,
             Message::Sensors(_) => MessageKind::Sensors,
             Message::ControllerDiag(_) => MessageKind::ControllerDiag,
@@ -229,14 +352,16 @@ impl Writer<'_> {
     }
 }
 
-/// Encodes a message under the configured identifiers. `counter` (0..=14) is used by
-/// E2E-protected messages and ignored by the others.
+/// Encodes a message under the configured identifiers. `counter` (0..=15) is used by
+/// E2E-protected messages (profile 2: the CRC covers bytes 1..len and `DataIDList[counter]`) and
+/// ignored by the others.
 pub fn encode(message: &Message, counter: u8, ids: &CanIds) -> Result<CanFrame, ProtocolError> {
     let kind = message.kind();
     let spec = kind.spec();
     let mut w = Writer { spec, data: [0u8; 8] };
     match *message {
         Message::Sync(m) => w.put(&spec::STEP, f64::from(m.step))?,
+        Message::RigCommand(m) => w.put(&spec::COMMAND, f64::from(m.command as u8))?,
         Message::PumpCommand(m) => {
             w.put(&spec::ENABLE, if m.enable { 1.0 } else { 0.0 })?;
             w.put(&spec::SPEED, m.speed_rad_s)?;
@@ -266,14 +391,15 @@ pub fn encode(message: &Message, counter: u8, ids: &CanIds) -> Result<CanFrame, 
                 NodeId::Controller => spec::node::CONTROLLER,
             };
             w.put(&spec::NODE, f64::from(node))?;
-            w.put(&spec::STATE, s.state as u8 as f64)?;
+            w.put(&spec::STATE, f64::from(s.state as u8))?;
+            w.put(&spec::TRIP_CAUSE, f64::from(s.trip_cause as u8))?;
             w.put(&spec::FAULT_CODE, f64::from(s.fault_code))?;
         }
     }
     let len = usize::from(spec.dlc);
-    if let Some(data_id) = spec.e2e_data_id {
+    if let Some(list) = &spec.e2e_data_id_list {
         w.put(&spec::COUNTER, f64::from(counter))?;
-        w.data[0] = e2e_crc(data_id, &w.data[..len]);
+        w.data[0] = p02_crc(list, &w.data[..len]);
     }
     CanFrame::new(u32::from(ids.id_of(kind)), &w.data[..len])
 }
@@ -292,6 +418,12 @@ impl Reader<'_> {
     }
 }
 
+/// The entry of a value table whose values are its indices (the signal's range check keeps `raw`
+/// within it; beyond, the last entry).
+fn by_value<T: Copy, const N: usize>(table: &[T; N], raw: u64) -> T {
+    table[usize::try_from(raw).unwrap_or(N - 1).min(N - 1)]
+}
+
 fn enum_out_of_range(spec: &MessageSpec, signal: &SignalSpec, value: u64) -> ProtocolError {
     ProtocolError::OutOfRange {
         message: spec.name,
@@ -302,8 +434,9 @@ fn enum_out_of_range(spec: &MessageSpec, signal: &SignalSpec, value: u64) -> Pro
     }
 }
 
-/// Decodes a frame under the configured identifiers: identifier, length, E2E CRC and every
-/// signal's range are checked. The alive-counter sequence is [`crate::E2eReceiver`]'s job.
+/// Decodes a frame under the configured identifiers: identifier, length, E2E CRC (profile 2,
+/// with the message's data ID list) and every signal's range are checked. The counter sequence is
+/// [`crate::E2eReceiver`]'s job.
 pub fn decode(frame: &CanFrame, ids: &CanIds) -> Result<Decoded, ProtocolError> {
     let kind = ids.kind_of(frame.id()).ok_or(ProtocolError::UnknownId { id: frame.id() })?;
     let spec = kind.spec();
@@ -312,26 +445,26 @@ pub fn decode(frame: &CanFrame, ids: &CanIds) -> Result<Decoded, ProtocolError> 
     }
     let r = Reader { spec, data: frame.padded() };
     let mut counter = None;
-    if let Some(data_id) = spec.e2e_data_id {
-        let computed = e2e_crc(data_id, frame.data());
+    if let Some(list) = &spec.e2e_data_id_list {
+        // every protected message is at least 2 bytes long (CRC, counter), and the length matched
+        let computed = p02_crc(list, frame.data());
         let received = frame.data()[0];
         if computed != received {
             return Err(ProtocolError::BadCrc { message: spec.name, received, computed });
         }
-        let c = frame.data()[1] & 0x0F;
-        if c > COUNTER_MAX {
-            return Err(ProtocolError::OutOfRange {
-                message: spec.name,
-                signal: "Counter",
-                value: f64::from(c),
-                min: 0.0,
-                max: f64::from(COUNTER_MAX),
-            });
-        }
-        counter = Some(c);
+        counter = Some(crate::e2e::counter_of(frame.data()));
     }
     let message = match kind {
         MessageKind::Sync => Message::Sync(Sync { step: r.get(&spec::STEP)? as u32 }),
+        MessageKind::RigCommand => {
+            // the range check leaves 1..=3
+            let command = match r.get_enum(&spec::COMMAND)? {
+                1 => RigCommandKind::Arm,
+                2 => RigCommandKind::Disarm,
+                _ => RigCommandKind::Reset,
+            };
+            Message::RigCommand(RigCommand { command })
+        }
         MessageKind::PumpCommand => Message::PumpCommand(PumpCommand {
             enable: r.get(&spec::ENABLE)? != 0.0,
             speed_rad_s: r.get(&spec::SPEED)?,
@@ -368,14 +501,11 @@ pub fn decode(frame: &CanFrame, ids: &CanIds) -> Result<Decoded, ProtocolError> 
             if node_raw != u64::from(expected_node) {
                 return Err(enum_out_of_range(spec, &spec::NODE, node_raw));
             }
-            let state = match r.get_enum(&spec::STATE)? {
-                0 => NodeState::Init,
-                1 => NodeState::Running,
-                2 => NodeState::SafeStop,
-                _ => NodeState::Fault,
-            };
+            // the range checks leave values that every table has
+            let state = by_value(&NodeState::ALL, r.get_enum(&spec::STATE)?);
+            let trip_cause = by_value(&TripCause::ALL, r.get_enum(&spec::TRIP_CAUSE)?);
             let node = if kind == MessageKind::StatusPlant { NodeId::Plant } else { NodeId::Controller };
-            Message::Status(Status { node, state, fault_code: r.get(&spec::FAULT_CODE)? as u16 })
+            Message::Status(Status { node, state, fault_code: r.get(&spec::FAULT_CODE)? as u16, trip_cause })
         }
     };
     Ok(Decoded { message, counter })

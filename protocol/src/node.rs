@@ -8,7 +8,7 @@
 use std::collections::VecDeque;
 
 use crate::spec::fault;
-use crate::{CanFrame, FrameClass, NodeId, NodeState, Status};
+use crate::{CanFrame, FrameClass, NodeId, NodeState, Status, TripCause};
 
 /// A bus node's logic (plant emulator, controller), free of sockets and clocks.
 pub trait Node {
@@ -92,13 +92,14 @@ impl<S> EventQueue<S> {
     }
 }
 
-/// The state and fault bits a node reports in `Status`, kept in one place for both nodes: state
-/// changes become events, bus trouble becomes `BUS_ERROR`, and the bits that mean "since the last
-/// status" are cleared once reported.
+/// The state, trip cause and fault bits a node reports in `Status`, kept in one place for both
+/// nodes: state changes become events, bus trouble becomes `BUS_ERROR`, and the bits that mean
+/// "since the last status" are cleared once reported.
 #[derive(Debug, Clone)]
 pub struct StatusReporter {
     node: NodeId,
     state: NodeState,
+    trip_cause: TripCause,
     faults: u16,
     bus_trouble: bool,
     since_last_status: u16,
@@ -109,12 +110,37 @@ impl StatusReporter {
     /// A reporter for `node` in `Init`; `since_last_status` are the fault bits that describe the
     /// interval since the previous `Status` (invalid frames, overruns) and are cleared once sent.
     pub fn new(node: NodeId, since_last_status: u16) -> Self {
-        Self { node, state: NodeState::Init, faults: 0, bus_trouble: false, since_last_status, report_now: false }
+        Self {
+            node,
+            state: NodeState::Init,
+            trip_cause: TripCause::None,
+            faults: 0,
+            bus_trouble: false,
+            since_last_status,
+            report_now: false,
+        }
     }
 
     /// The state reported now.
     pub fn state(&self) -> NodeState {
         self.state
+    }
+
+    /// The trip cause reported now.
+    pub fn trip_cause(&self) -> TripCause {
+        self.trip_cause
+    }
+
+    /// Sets the trip cause to report ([`TripCause::None`] once cleared); it stays until set
+    /// again. A change is reported at once rather than at the next periodic status. Returns
+    /// whether it changed.
+    pub fn set_trip_cause(&mut self, cause: TripCause) -> bool {
+        if self.trip_cause == cause {
+            return false;
+        }
+        self.trip_cause = cause;
+        self.report_now = true;
+        true
     }
 
     /// The fault bits set now (without `BUS_ERROR`).
@@ -163,13 +189,63 @@ impl StatusReporter {
         }
         self.faults &= !self.since_last_status;
         self.report_now = false;
-        Status { node: self.node, state: self.state, fault_code }
+        Status { node: self.node, state: self.state, fault_code, trip_cause: self.trip_cause }
+    }
+}
+
+/// Takes `RigCommand` frames as the operator's tool sends them: CRC, length and data ID checked
+/// as for every protected frame, but the counter only has to differ from the last one taken. The
+/// tool is run now and then and each run starts its counter afresh, so a sequence check would
+/// refuse its second run; every command is idempotent, and the tool sends each twice with
+/// consecutive counters, so one of the two always differs from the last taken.
+#[derive(Debug, Clone, Default)]
+pub struct RigCommandReceiver {
+    last_counter: Option<u8>,
+}
+
+impl RigCommandReceiver {
+    /// The command in `frame`, or `None` when it repeats the last counter taken.
+    pub fn take(
+        &mut self,
+        frame: &CanFrame,
+        ids: &crate::CanIds,
+    ) -> Result<Option<crate::RigCommandKind>, crate::ProtocolError> {
+        let decoded = crate::decode(frame, ids)?;
+        match (decoded.message, decoded.counter) {
+            (crate::Message::RigCommand(c), Some(counter)) if self.last_counter != Some(counter) => {
+                self.last_counter = Some(counter);
+                Ok(Some(c.command))
+            }
+            _ => Ok(None),
+        }
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_rig_command_is_taken_unless_it_repeats_the_last_counter() {
+        use crate::{CanIds, E2eSender, Message, RigCommand, RigCommandKind};
+        let ids = CanIds::default();
+        let mut rx = RigCommandReceiver::default();
+        for _run in 0..2 {
+            // each run of the tool: a fresh sender, the command twice
+            let mut tx = E2eSender::new(ids.clone());
+            let m = Message::RigCommand(RigCommand { command: RigCommandKind::Reset });
+            let taken: Vec<_> =
+                (0..2).map(|_| rx.take(&tx.encode(&m).unwrap(), &ids).unwrap()).filter(Option::is_some).collect();
+            assert!(!taken.is_empty(), "one of the two is always taken");
+        }
+        let mut tx = E2eSender::new(ids.clone());
+        let f = tx.encode(&Message::RigCommand(RigCommand { command: RigCommandKind::Arm })).unwrap();
+        let _ = rx.take(&f, &ids);
+        assert_eq!(rx.take(&f, &ids).unwrap(), None, "the same frame again is a repeat");
+        let mut bad = f.data().to_vec();
+        bad[0] ^= 1;
+        assert!(rx.take(&CanFrame::new(u32::from(f.id()), &bad).unwrap(), &ids).is_err());
+    }
 
     #[test]
     fn a_full_queue_drops_the_oldest_and_counts() {
@@ -201,5 +277,23 @@ mod tests {
         assert_eq!(q.pop(), Some(NodeEvent::BusTrouble { recovered: false }));
         assert_eq!(q.pop(), Some(NodeEvent::StateChanged { from: NodeState::Init, to: NodeState::Running }));
         assert_eq!(q.pop(), Some(NodeEvent::BusTrouble { recovered: true }));
+    }
+
+    #[test]
+    fn the_trip_cause_is_reported_until_cleared_and_a_change_is_due_at_once() {
+        let mut q = EventQueue::<()>::new(4);
+        let mut r = StatusReporter::new(NodeId::Controller, 0);
+        assert_eq!(r.status().trip_cause, TripCause::None);
+        assert!(r.set_trip_cause(TripCause::OverPressureP1));
+        assert!(r.report_due());
+        assert!(r.set_state(NodeState::Fault, &mut q));
+        let s = r.status();
+        assert_eq!((s.state, s.trip_cause), (NodeState::Fault, TripCause::OverPressureP1));
+        assert!(!r.report_due());
+        assert!(!r.set_trip_cause(TripCause::OverPressureP1));
+        assert!(!r.report_due(), "no change, nothing due");
+        assert_eq!(r.status().trip_cause, TripCause::OverPressureP1, "latched");
+        assert!(r.set_trip_cause(TripCause::None));
+        assert_eq!((r.trip_cause(), r.status().trip_cause), (TripCause::None, TripCause::None));
     }
 }

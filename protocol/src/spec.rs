@@ -1,6 +1,7 @@
 //! The message catalogue: every message's identifier, length, sender and signals. The codec, the
 //! range checks, the bus-load figures and `ehps.dbc` are all derived from these tables.
 
+use crate::e2e::DataIdList;
 use crate::signal::{RawKind, SignalSpec};
 
 /// Bits of `Status.FaultCode`.
@@ -55,8 +56,9 @@ pub struct MessageSpec {
     pub receivers: &'static [&'static str],
     /// Nominal cycle time in milliseconds at the default rates (0: event-driven).
     pub cycle_time_ms: u32,
-    /// E2E data ID for protected messages: CRC in byte 0, counter in the low nibble of byte 1.
-    pub e2e_data_id: Option<u16>,
+    /// E2E profile 2 data ID list of protected messages (`DataIDList[Counter]`): CRC in byte 0,
+    /// counter in the low nibble of byte 1. See [`crate::e2e`] and [`DATA_ID_LISTS`].
+    pub e2e_data_id_list: Option<DataIdList>,
     /// Signals, in bit order.
     pub signals: &'static [SignalSpec],
     /// Human description, copied into the DBC.
@@ -135,9 +137,43 @@ const fn float(name: &'static str, start_bit: u8, unit: &'static str, comment: &
 }
 
 /// `CRC` of E2E-protected messages (byte 0).
-pub const CRC: SignalSpec = uint("CRC", 0, 8, 1.0, 255.0, "", "E2E CRC-8 SAE J1850 over data ID and bytes 1..len");
+pub const CRC: SignalSpec =
+    uint("CRC", 0, 8, 1.0, 255.0, "", "E2E profile 2: CRC-8H2F (0x2F) over bytes 1..len, then DataIDList[Counter]");
 /// `Counter` of E2E-protected messages (low nibble of byte 1).
-pub const COUNTER: SignalSpec = uint("Counter", 8, 4, 1.0, 14.0, "", "E2E alive counter, 0..14 wrapping");
+pub const COUNTER: SignalSpec = uint("Counter", 8, 4, 1.0, 15.0, "", "E2E profile 2 counter, 0..15 wrapping");
+
+/// The spacing of every data ID list: `DataIDList[c] = base ^ DATA_ID_STEP(c)`, with
+/// `DATA_ID_STEP` linear in the counter's bits (c = 1, 2, 4, 8 map to 0x06, 0x05, 0x0A, 0x21).
+///
+/// Why these values: with a list whose entries differ, a bit error in the counter nibble makes
+/// the receiver append a different data ID, and for most lists some 2- or 3-bit errors that
+/// touch the counter then cancel in the CRC (the data ID difference acts as a fourth error).
+/// For a linear spacing the data ID difference depends only on which counter bits flipped, and
+/// this one, found by an exhaustive search over linear maps (the first in ascending order),
+/// leaves CRC-8H2F's Hamming distance of 4 intact on frames of 3, 5 and 8 bytes whatever the
+/// counter: every 1-, 2- and 3-bit error of a `Sensors`, `PumpCommand` or `RigCommand` frame fails
+/// the CRC, with or without a counter bit among them (`tests/e2e_errors.rs` checks it
+/// exhaustively; `examples/e2e_campaign.rs` measures it).
+pub const DATA_ID_STEP: DataIdList =
+    [0x00, 0x06, 0x05, 0x03, 0x0A, 0x0C, 0x0F, 0x09, 0x21, 0x27, 0x24, 0x22, 0x2B, 0x2D, 0x2E, 0x28];
+
+/// `PumpCommand`'s data ID list: base 0x10 (bits 4, 6, 7 of the bases tell the lists apart, so no
+/// two messages share a data ID).
+pub const PUMP_COMMAND_DATA_IDS: DataIdList =
+    [0x10, 0x16, 0x15, 0x13, 0x1A, 0x1C, 0x1F, 0x19, 0x31, 0x37, 0x34, 0x32, 0x3B, 0x3D, 0x3E, 0x38];
+/// `Sensors`' data ID list: base 0x40.
+pub const SENSORS_DATA_IDS: DataIdList =
+    [0x40, 0x46, 0x45, 0x43, 0x4A, 0x4C, 0x4F, 0x49, 0x61, 0x67, 0x64, 0x62, 0x6B, 0x6D, 0x6E, 0x68];
+/// `RigCommand`'s data ID list: base 0x80.
+pub const RIG_COMMAND_DATA_IDS: DataIdList =
+    [0x80, 0x86, 0x85, 0x83, 0x8A, 0x8C, 0x8F, 0x89, 0xA1, 0xA7, 0xA4, 0xA2, 0xAB, 0xAD, 0xAE, 0xA8];
+
+/// Every protected message with its data ID list and the list's base.
+pub const DATA_ID_LISTS: [(&str, u8, &DataIdList); 3] = [
+    ("PumpCommand", 0x10, &PUMP_COMMAND_DATA_IDS),
+    ("Sensors", 0x40, &SENSORS_DATA_IDS),
+    ("RigCommand", 0x80, &RIG_COMMAND_DATA_IDS),
+];
 
 /// Bar in pascal: the bus carries bar, the code works in Pa.
 pub const PA_PER_BAR: f64 = 1.0e5;
@@ -164,8 +200,34 @@ pub const NODE: SignalSpec =
     SignalSpec { values: &[(1, "plant"), (2, "controller")], ..uint("Node", 0, 8, 1.0, 255.0, "", "Sending node") };
 /// `State` in `Status`.
 pub const STATE: SignalSpec = SignalSpec {
-    values: &[(0, "init"), (1, "running"), (2, "safe_stop"), (3, "fault")],
-    ..uint("State", 8, 4, 1.0, 3.0, "", "Node state")
+    values: &[(0, "init"), (1, "running"), (2, "safe_stop"), (3, "fault"), (4, "disabled"), (5, "holding")],
+    ..uint(
+        "State",
+        8,
+        4,
+        1.0,
+        5.0,
+        "",
+        "Node state; disabled: not armed, zero command with Enable = 0; holding: the plant is not ready, the controller holds",
+    )
+};
+/// `TripCause` in `Status`: why the node tripped (latched until reset), `none` otherwise.
+pub const TRIP_CAUSE: SignalSpec = SignalSpec {
+    values: &[
+        (0, "none"),
+        (1, "sensors_timeout"),
+        (2, "command_timeout"),
+        (3, "over_pressure_p1"),
+        (4, "over_pressure_p2"),
+        (5, "out_of_stroke"),
+        (6, "position_jump"),
+        (7, "wrong_sequence"),
+        (8, "plant_fault"),
+        (9, "algorithm_fault"),
+        (10, "encode_failure"),
+        (11, "speed_limit"),
+    ],
+    ..uint("TripCause", 12, 4, 1.0, 11.0, "", "Why the node tripped (latched until a reset); none otherwise")
 };
 /// `FaultCode` in `Status`.
 pub const FAULT_CODE: SignalSpec = uint(
@@ -201,12 +263,20 @@ pub const GAIN_K3: SignalSpec = float("GainK3", 0, "", "Inner-loop gain: K_3 (BS
 /// `GainEta3` in `ControllerDiagInnerGains`.
 pub const GAIN_ETA3: SignalSpec = float("GainEta3", 32, "", "Inner-loop gain: eta_3 (BSMC, proposed), 0 for PID");
 
+/// `Command` in `RigCommand`.
+pub const COMMAND: SignalSpec = SignalSpec {
+    values: &[(1, "arm"), (2, "disarm"), (3, "reset")],
+    min: 1.0,
+    ..uint("Command", 16, 4, 1.0, 3.0, "", "Operator command: arm, disarm, or reset a latched trip")
+};
+
 /// `Step` in `Sync`.
 pub const STEP: SignalSpec = uint("Step", 0, 32, 1.0, 4294967295.0, "", "Control period number in lock-step runs");
 
 const CONTROLLER_RX: &[&str] = &["Controller", "Gateway"];
 const PLANT_RX: &[&str] = &["Plant", "Gateway"];
 const GATEWAY_RX: &[&str] = &["Gateway"];
+const RIG_RX: &[&str] = &["Controller", "Plant", "Gateway"];
 
 /// `Sync`: lock-step period marker.
 pub const SYNC: MessageSpec = MessageSpec {
@@ -216,9 +286,21 @@ pub const SYNC: MessageSpec = MessageSpec {
     sender: "Plant",
     receivers: CONTROLLER_RX,
     cycle_time_ms: 0,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: &[STEP],
     comment: "Start of a control period in lock-step runs (virtual time)",
+};
+/// `RigCommand`: the operator's arm, disarm and reset, to the controller and the plant.
+pub const RIG_COMMAND: MessageSpec = MessageSpec {
+    name: "RigCommand",
+    default_id: 0x0F0,
+    dlc: 3,
+    sender: "Operator",
+    receivers: RIG_RX,
+    cycle_time_ms: 0,
+    e2e_data_id_list: Some(RIG_COMMAND_DATA_IDS),
+    signals: &[CRC, COUNTER, COMMAND],
+    comment: "Operator command (event-driven): arm, disarm, reset; below PumpCommand's ID so it wins arbitration",
 };
 /// `PumpCommand`: controller to plant, once per period.
 pub const PUMP_COMMAND: MessageSpec = MessageSpec {
@@ -228,7 +310,7 @@ pub const PUMP_COMMAND: MessageSpec = MessageSpec {
     sender: "Controller",
     receivers: PLANT_RX,
     cycle_time_ms: 1,
-    e2e_data_id: Some(0x1100),
+    e2e_data_id_list: Some(PUMP_COMMAND_DATA_IDS),
     signals: &[CRC, COUNTER, ENABLE, SPEED],
     comment: "Pump speed command, once per control period",
 };
@@ -240,7 +322,7 @@ pub const SENSORS: MessageSpec = MessageSpec {
     sender: "Plant",
     receivers: CONTROLLER_RX,
     cycle_time_ms: 1,
-    e2e_data_id: Some(0x1101),
+    e2e_data_id_list: Some(SENSORS_DATA_IDS),
     signals: &[CRC, COUNTER, POSITION, P1, P2],
     comment: "Cylinder position and chamber pressures, once per control period",
 };
@@ -252,7 +334,7 @@ pub const CONTROLLER_DIAG: MessageSpec = MessageSpec {
     sender: "Controller",
     receivers: GATEWAY_RX,
     cycle_time_ms: 20,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: &[ALGORITHM, REF_POSITION, TRACKING_ERROR, SLIDING_SURFACE],
     comment: "Controller diagnostics: reference, error, sliding surface",
 };
@@ -264,7 +346,7 @@ pub const CONTROLLER_DIAG_OUTER: MessageSpec = MessageSpec {
     sender: "Controller",
     receivers: GATEWAY_RX,
     cycle_time_ms: 20,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: &[GAIN_K, GAIN_ETA],
     comment: "Controller diagnostics: active outer-loop gains",
 };
@@ -276,11 +358,11 @@ pub const CONTROLLER_DIAG_INNER: MessageSpec = MessageSpec {
     sender: "Controller",
     receivers: GATEWAY_RX,
     cycle_time_ms: 20,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: &[GAIN_K3, GAIN_ETA3],
     comment: "Controller diagnostics: active inner-loop gains",
 };
-const STATUS_SIGNALS: &[SignalSpec] = &[NODE, STATE, FAULT_CODE];
+const STATUS_SIGNALS: &[SignalSpec] = &[NODE, STATE, TRIP_CAUSE, FAULT_CODE];
 /// `Status_Plant`: the plant emulator's status, about 10 Hz.
 pub const STATUS_PLANT: MessageSpec = MessageSpec {
     name: "Status_Plant",
@@ -289,7 +371,7 @@ pub const STATUS_PLANT: MessageSpec = MessageSpec {
     sender: "Plant",
     receivers: CONTROLLER_RX,
     cycle_time_ms: 100,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: STATUS_SIGNALS,
     comment: "Status of the plant node (one identifier per node: two nodes never send one ID)",
 };
@@ -301,7 +383,7 @@ pub const STATUS_CONTROLLER: MessageSpec = MessageSpec {
     sender: "Controller",
     receivers: PLANT_RX,
     cycle_time_ms: 100,
-    e2e_data_id: None,
+    e2e_data_id_list: None,
     signals: STATUS_SIGNALS,
     comment: "Status of the controller node (one identifier per node: two nodes never send one ID)",
 };
@@ -311,6 +393,8 @@ pub const STATUS_CONTROLLER: MessageSpec = MessageSpec {
 pub enum MessageKind {
     /// [`SYNC`]
     Sync,
+    /// [`RIG_COMMAND`]
+    RigCommand,
     /// [`PUMP_COMMAND`]
     PumpCommand,
     /// [`SENSORS`]
@@ -329,10 +413,11 @@ pub enum MessageKind {
 
 impl MessageKind {
     /// Number of message kinds.
-    pub const COUNT: usize = 8;
+    pub const COUNT: usize = 9;
     /// Every kind, in identifier order of the defaults.
     pub const ALL: [MessageKind; Self::COUNT] = [
         MessageKind::Sync,
+        MessageKind::RigCommand,
         MessageKind::PumpCommand,
         MessageKind::Sensors,
         MessageKind::ControllerDiag,
@@ -351,6 +436,7 @@ impl MessageKind {
     pub fn spec(self) -> &'static MessageSpec {
         match self {
             MessageKind::Sync => &SYNC,
+            MessageKind::RigCommand => &RIG_COMMAND,
             MessageKind::PumpCommand => &PUMP_COMMAND,
             MessageKind::Sensors => &SENSORS,
             MessageKind::ControllerDiag => &CONTROLLER_DIAG,
@@ -395,7 +481,42 @@ mod tests {
                 let (lo, hi) = s.representable_range();
                 assert!(s.min >= lo && s.max <= hi + s.factor * 0.5, "{}.{} range", spec.name, s.name);
             }
-            assert_eq!(spec.e2e_data_id.is_some(), spec.signal("CRC").is_some());
+            assert_eq!(spec.e2e_data_id_list.is_some(), spec.signal("CRC").is_some());
+            if let Some(list) = spec.e2e_data_id_list {
+                assert_eq!((spec.signals[0], spec.signals[1]), (CRC, COUNTER), "{}: profile 2 layout", spec.name);
+                let (_, base, listed) = DATA_ID_LISTS.iter().find(|(n, _, _)| *n == spec.name).unwrap();
+                assert_eq!(&list, *listed, "{}", spec.name);
+                for c in 0..16 {
+                    assert_eq!(list[c], base ^ DATA_ID_STEP[c], "{}[{c}]", spec.name);
+                }
+            }
         }
+    }
+
+    #[test]
+    fn data_ids_are_distinct_within_and_across_messages_and_the_step_is_linear() {
+        let mut all: Vec<u8> = DATA_ID_LISTS.iter().flat_map(|(_, _, l)| l.iter().copied()).collect();
+        all.sort_unstable();
+        all.dedup();
+        assert_eq!(all.len(), 16 * DATA_ID_LISTS.len());
+        for a in 0..16 {
+            for b in 0..16 {
+                assert_eq!(DATA_ID_STEP[a ^ b], DATA_ID_STEP[a] ^ DATA_ID_STEP[b]);
+            }
+        }
+        let protected: Vec<&str> =
+            MessageKind::ALL.iter().filter(|k| k.spec().e2e_data_id_list.is_some()).map(|k| k.spec().name).collect();
+        assert_eq!(protected, ["RigCommand", "PumpCommand", "Sensors"]);
+    }
+
+    #[test]
+    fn value_tables_name_the_rust_enums() {
+        use crate::{NodeState, RigCommandKind, TripCause};
+        let table = |s: &SignalSpec| s.values.to_vec();
+        assert_eq!(table(&STATE), NodeState::ALL.map(|v| (v as u64, v.name())).to_vec());
+        assert_eq!(table(&TRIP_CAUSE), TripCause::ALL.map(|v| (v as u64, v.name())).to_vec());
+        assert_eq!(table(&COMMAND), RigCommandKind::ALL.map(|v| (v as u64, v.name())).to_vec());
+        assert_eq!(STATE.max as usize, NodeState::ALL.len() - 1);
+        assert_eq!(TRIP_CAUSE.max as usize, TripCause::ALL.len() - 1);
     }
 }

@@ -16,17 +16,36 @@ fn golden_bytes() {
     let sensors = Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1.0e5, p2_pa: 2.04e5 });
     let f = encode(&sensors, 3, &ids()).unwrap();
     assert_eq!(f.id(), 0x101);
-    // CRC 0x37; byte 1 = counter 3 + low nibble of x = 250000 µm = 0x3D090 (bits 12..31);
+    // CRC 0x1A; byte 1 = counter 3 + low nibble of x = 250000 µm = 0x3D090 (bits 12..31);
     // P1 = 100 (0.01 bar) = 0x0064; P2 = 204 = 0x00CC, little-endian
-    assert_eq!(hex(&f), "3703093D6400CC00");
+    assert_eq!(hex(&f), "1A03093D6400CC00");
     let cmd = Message::PumpCommand(PumpCommand { speed_rad_s: -123.456, enable: true });
     let f = encode(&cmd, 14, &ids()).unwrap();
     assert_eq!(f.id(), 0x100);
-    // CRC 0x54; counter 14 and enable in byte 1 (0x1E); speed -123456 = 0xFE1DC0 (24-bit two's complement)
-    assert_eq!(hex(&f), "541EC01DFE");
-    let status = Message::Status(Status { node: NodeId::Controller, state: NodeState::SafeStop, fault_code: 0x0011 });
+    // CRC 0x59; counter 14 and enable in byte 1 (0x1E); speed -123456 = 0xFE1DC0 (24-bit two's complement)
+    assert_eq!(hex(&f), "591EC01DFE");
+    let f = encode(&cmd, 15, &ids()).unwrap();
+    assert_eq!(hex(&f), "161FC01DFE", "counter 15 is a counter like any other");
+    let rig = Message::RigCommand(RigCommand { command: RigCommandKind::Reset });
+    let f = encode(&rig, 9, &ids()).unwrap();
+    // CRC 0xA1; counter 9; Command 3 in byte 2
+    assert_eq!((f.id(), hex(&f)), (0x0F0, "A10903".to_string()));
+    let status = Message::Status(Status {
+        node: NodeId::Controller,
+        state: NodeState::SafeStop,
+        fault_code: 0x0011,
+        trip_cause: TripCause::None,
+    });
     let f = encode(&status, 0, &ids()).unwrap();
     assert_eq!((f.id(), hex(&f)), (0x702, "02021100".to_string()));
+    let tripped = Message::Status(Status {
+        node: NodeId::Controller,
+        state: NodeState::Fault,
+        fault_code: 0x0001,
+        trip_cause: TripCause::SpeedLimit,
+    });
+    // State 3 in bits 8..11, TripCause 11 in bits 12..15: byte 1 = 0xB3
+    assert_eq!(hex(&encode(&tripped, 0, &ids()).unwrap()), "02B30100");
     let f = encode(&Message::Sync(Sync { step: 0x0102_0304 }), 0, &ids()).unwrap();
     assert_eq!((f.id(), hex(&f)), (0x080, "04030201".to_string()));
     let gains = Message::OuterGains(GainPair { k: 50.0, eta: 0.05 });
@@ -35,12 +54,15 @@ fn golden_bytes() {
 }
 
 #[test]
-fn crc_in_golden_bytes_is_the_profile_crc() {
+fn crc_in_golden_bytes_is_the_profile_2_crc() {
     let f = encode(&Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1.0e5, p2_pa: 2.04e5 }), 3, &ids()).unwrap();
-    // data ID 0x1101 low byte first, then bytes 1..8
-    let mut bytes = vec![0x01, 0x11];
-    bytes.extend_from_slice(&f.data()[1..]);
-    assert_eq!(f.data()[0], e2e::crc8_sae_j1850(&bytes));
+    // bytes 1..8, then DataIDList[3] of Sensors
+    let mut bytes = f.data()[1..].to_vec();
+    bytes.push(spec::SENSORS_DATA_IDS[3]);
+    assert_eq!(f.data()[0], e2e::crc8_h2f(&bytes));
+    assert!(e2e::p02_check(&spec::SENSORS_DATA_IDS, f.data()));
+    // under another message's list (same counter) the CRC fails
+    assert!(!e2e::p02_check(&spec::PUMP_COMMAND_DATA_IDS, f.data()));
 }
 
 fn all_messages() -> Vec<Message> {
@@ -58,8 +80,33 @@ fn all_messages() -> Vec<Message> {
         }),
         Message::OuterGains(GainPair { k: 50.0, eta: 0.05 }),
         Message::InnerGains(GainPair { k: 50.0, eta: 0.001 }),
-        Message::Status(Status { node: NodeId::Plant, state: NodeState::Running, fault_code: 0 }),
-        Message::Status(Status { node: NodeId::Controller, state: NodeState::Fault, fault_code: 0xFFFF }),
+        Message::Status(Status {
+            node: NodeId::Plant,
+            state: NodeState::Running,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Fault,
+            fault_code: 0xFFFF,
+            trip_cause: TripCause::WrongSequence,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Disabled,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        Message::Status(Status {
+            node: NodeId::Plant,
+            state: NodeState::Holding,
+            fault_code: 2,
+            trip_cause: TripCause::SpeedLimit,
+        }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Arm }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Disarm }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Reset }),
     ]
 }
 
@@ -108,7 +155,56 @@ fn values_beyond_the_range_do_not_encode() {
     ] {
         assert!(matches!(encode(&m, 0, &ids()), Err(ProtocolError::OutOfRange { .. })), "{m:?}");
     }
-    assert!(encode(&Message::Sensors(Sensors { x_m: 0.1, p1_pa: 1e5, p2_pa: 1e5 }), 15, &ids()).is_err());
+    assert!(encode(&Message::Sensors(Sensors { x_m: 0.1, p1_pa: 1e5, p2_pa: 1e5 }), 15, &ids()).is_ok());
+    assert!(encode(&Message::Sensors(Sensors { x_m: 0.1, p1_pa: 1e5, p2_pa: 1e5 }), 16, &ids()).is_err());
+}
+
+#[test]
+fn every_state_trip_cause_and_command_round_trips_and_values_beyond_their_tables_are_refused() {
+    for state in NodeState::ALL {
+        for trip_cause in TripCause::ALL {
+            let m = Message::Status(Status { node: NodeId::Plant, state, fault_code: 0x0102, trip_cause });
+            assert_eq!(decode(&encode(&m, 0, &ids()).unwrap(), &ids()).unwrap().message, m);
+        }
+    }
+    for command in RigCommandKind::ALL {
+        for counter in 0..16 {
+            let m = Message::RigCommand(RigCommand { command });
+            let d = decode(&encode(&m, counter, &ids()).unwrap(), &ids()).unwrap();
+            assert_eq!((d.message, d.counter), (m, Some(counter)));
+        }
+    }
+    // State 6..15 and TripCause 12..15 are out of range
+    let status = encode(
+        &Message::Status(Status {
+            node: NodeId::Plant,
+            state: NodeState::Init,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        0,
+        &ids(),
+    )
+    .unwrap();
+    for raw in 0..16u8 {
+        let mut data = status.data().to_vec();
+        data[1] = raw; // State
+        let r = decode(&CanFrame::new(0x701, &data).unwrap(), &ids());
+        assert_eq!(r.is_ok(), raw <= 5, "State {raw}");
+        data[1] = raw << 4; // TripCause
+        let r = decode(&CanFrame::new(0x701, &data).unwrap(), &ids());
+        assert_eq!(r.is_ok(), raw <= 11, "TripCause {raw}");
+    }
+    // Command 0 and 4..15 are out of range (a valid CRC over them)
+    for raw in 0..16u8 {
+        let mut data = [0u8, 0x02, raw];
+        data[0] = e2e::p02_crc(&spec::RIG_COMMAND_DATA_IDS, &data);
+        let r = decode(&CanFrame::new(0x0F0, &data).unwrap(), &ids());
+        match raw {
+            1..=3 => assert!(r.is_ok(), "Command {raw}"),
+            _ => assert!(matches!(r, Err(ProtocolError::OutOfRange { signal: "Command", .. })), "Command {raw}: {r:?}"),
+        }
+    }
 }
 
 #[test]
@@ -135,6 +231,14 @@ fn every_frame_class_is_reported() {
     let r = rx.check(&fourth);
     assert_eq!(FrameClass::of(&r), FrameClass::LostFrames);
     assert_eq!(r.unwrap().lost_frames, 2);
+    // a jump of 4 (three lost, more than the default max_delta_counter): wrong sequence, not used
+    let far = encode(&sensors, 3 + 4, &ids()).unwrap();
+    assert_eq!(FrameClass::of(&rx.check(&far)), FrameClass::WrongSequence);
+    // ... and the stale first frame again: its counter 0 is 13 behind, a wrong sequence too
+    assert!(matches!(rx.check(&first), Err(ProtocolError::WrongSequence { previous: 3, counter: 0, .. })));
+    // neither moved the history: the frame after the fourth is fine
+    let fifth = tx.encode(&sensors).unwrap();
+    assert_eq!(FrameClass::of(&rx.check(&fifth)), FrameClass::Ok);
     // a flipped payload bit: bad CRC
     let mut bytes = tx.encode(&sensors).unwrap().data().to_vec();
     bytes[5] ^= 0x01;
@@ -149,8 +253,8 @@ fn every_frame_class_is_reported() {
     // a valid CRC over an out-of-range position (0.6 m is fine, 1.04 m is beyond the range)
     let mut data = [0u8; 8];
     spec::POSITION.write_raw(&mut data, 1_040_000);
-    data[1] |= 0x05; // counter 5
-    data[0] = e2e::e2e_crc(0x1101, &data);
+    data[1] |= 0x06; // counter 6
+    data[0] = e2e::p02_crc(&spec::SENSORS_DATA_IDS, &data);
     let out = CanFrame::new(0x101, &data).unwrap();
     assert_eq!(FrameClass::of(&rx.check(&out)), FrameClass::OutOfRange);
     // a frame sent under another message's ID fails its CRC (the data ID differs)
@@ -170,8 +274,8 @@ fn configured_ids_move_messages() {
 
 #[test]
 fn status_on_the_wrong_node_id_is_rejected() {
-    let f = encode(&Message::Status(Status { node: NodeId::Plant, state: NodeState::Init, fault_code: 0 }), 0, &ids())
-        .unwrap();
+    let plant = Status { node: NodeId::Plant, state: NodeState::Init, fault_code: 0, trip_cause: TripCause::None };
+    let f = encode(&Message::Status(plant), 0, &ids()).unwrap();
     let moved = CanFrame::new(0x702, f.data()).unwrap();
     assert!(matches!(decode(&moved, &ids()), Err(ProtocolError::OutOfRange { signal: "Node", .. })));
 }
@@ -205,12 +309,15 @@ mod fuzz {
                 if let Message::PumpCommand(c) = d.message {
                     prop_assert!(c.speed_rad_s.abs() <= 500.0);
                 }
+                if d.message.kind().spec().e2e_data_id_list.is_some() {
+                    prop_assert_eq!(d.counter, Some(data[1] & 0x0F));
+                }
             }
         }
 
         /// Round trip of arbitrary in-range sensor values within half a resolution step.
         #[test]
-        fn sensors_round_trip(x in 0.0f64..=1.0, p1 in 0.0f64..=400.0e5, p2 in 0.0f64..=400.0e5, c in 0u8..=14) {
+        fn sensors_round_trip(x in 0.0f64..=1.0, p1 in 0.0f64..=400.0e5, p2 in 0.0f64..=400.0e5, c in 0u8..=15) {
             let m = Message::Sensors(Sensors { x_m: x, p1_pa: p1, p2_pa: p2 });
             let d = decode(&encode(&m, c, &CanIds::default()).unwrap(), &CanIds::default()).unwrap();
             prop_assert!(close(&m, &d.message));

@@ -26,7 +26,8 @@ fn checked_in_dbc_matches_the_definitions() {
 }
 
 /// Frames with their signal values as the Rust decoder sees them: cantools must decode the
-/// same frames with `ehps.dbc` to the same values (tests/python/test_dbc.py).
+/// same frames with `ehps.dbc` to the same values (tests/python/test_dbc.py), and PyPI's
+/// autosar-e2e must accept every protected one (tests/python/test_e2e.py).
 fn vectors() -> String {
     let ids = CanIds::default();
     let messages = [
@@ -44,12 +45,45 @@ fn vectors() -> String {
         }),
         Message::OuterGains(GainPair { k: 512.5, eta: 0.05 }),
         Message::InnerGains(GainPair { k: 50.0, eta: 0.001 }),
-        Message::Status(Status { node: NodeId::Plant, state: NodeState::SafeStop, fault_code: 2 }),
-        Message::Status(Status { node: NodeId::Controller, state: NodeState::Running, fault_code: 0 }),
+        Message::Status(Status {
+            node: NodeId::Plant,
+            state: NodeState::SafeStop,
+            fault_code: 2,
+            trip_cause: TripCause::CommandTimeout,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Running,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Fault,
+            fault_code: 0x11,
+            trip_cause: TripCause::SpeedLimit,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Disabled,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Holding,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Arm }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Disarm }),
+        Message::RigCommand(RigCommand { command: RigCommandKind::Reset }),
+        Message::Sensors(Sensors { x_m: 0.123_456, p1_pa: 12.34e5, p2_pa: 56.78e5 }),
+        Message::PumpCommand(PumpCommand { speed_rad_s: 0.001, enable: true }),
     ];
     let mut rows = Vec::new();
     for (i, m) in messages.iter().enumerate() {
-        let frame = encode(m, (i % 15) as u8, &ids).unwrap();
+        let frame = encode(m, (i % 16) as u8, &ids).unwrap();
         let decoded = decode(&frame, &ids).unwrap();
         assert_eq!(decoded.message.kind(), m.kind());
         let spec = m.kind().spec();

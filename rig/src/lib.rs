@@ -26,6 +26,8 @@ use ehps_plant_model::{Model, Plant, PlantParams};
 use ehps_protocol::{AlgorithmId, NodeEvent};
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
+pub mod soak;
+
 /// What the demo runs.
 #[derive(Debug)]
 pub struct DemoOptions {
@@ -131,7 +133,9 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let mut plant =
         PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), PlantNodeConfig::default())
             .map_err(usage)?;
-    let node_config = ControllerNodeConfig { duration_s: Some(duration_s), ..ControllerNodeConfig::default() };
+    // armed at start, as `controller run --arm`: nothing moves before the plant runs
+    let node_config =
+        ControllerNodeConfig { duration_s: Some(duration_s), arm: true, ..ControllerNodeConfig::default() };
     let period_s = 1.0 / node_config.rate_hz;
     let mut controller = ControllerNode::new(
         algorithm,

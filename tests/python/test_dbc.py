@@ -19,10 +19,32 @@ def db():
 def test_every_message_is_present(db):
     names = {m.name for m in db.messages}
     for required in ["Sensors", "PumpCommand", "Status_Plant", "Status_Controller", "ControllerDiag",
-                     "ControllerDiagOuterGains", "ControllerDiagInnerGains", "Sync"]:
+                     "ControllerDiagOuterGains", "ControllerDiagInnerGains", "Sync", "RigCommand"]:
         assert required in names
     assert db.get_message_by_name("Sensors").get_signal_by_name("Position").unit == "m"
     assert db.get_message_by_name("PumpCommand").get_signal_by_name("Speed").is_signed
+
+
+def test_rig_command_and_the_status_tables(db):
+    rig = db.get_message_by_name("RigCommand")
+    assert rig.frame_id < db.get_message_by_name("PumpCommand").frame_id, "wins arbitration"
+    assert (rig.length, rig.senders) == (3, ["Operator"])
+    assert not rig.cycle_time, "event-driven: GenMsgCycleTime 0"
+    assert {"Operator"} <= {n.name for n in db.nodes}
+    assert {int(k): str(v) for k, v in rig.get_signal_by_name("Command").choices.items()} == \
+        {1: "arm", 2: "disarm", 3: "reset"}
+    assert rig.encode({"CRC": 0, "Counter": 15, "Command": "reset"}) == bytes([0x00, 0x0F, 0x03])
+    for name in ["Status_Plant", "Status_Controller"]:
+        status = db.get_message_by_name(name)
+        assert status.length == 4
+        states = {int(k): str(v) for k, v in status.get_signal_by_name("State").choices.items()}
+        assert states == {0: "init", 1: "running", 2: "safe_stop", 3: "fault", 4: "disabled", 5: "holding"}
+        trip = status.get_signal_by_name("TripCause")
+        assert (trip.start, trip.length) == (12, 4)
+        causes = [str(trip.choices[k]) for k in sorted(trip.choices)]
+        assert causes == ["none", "sensors_timeout", "command_timeout", "over_pressure_p1", "over_pressure_p2",
+                          "out_of_stroke", "position_jump", "wrong_sequence", "plant_fault", "algorithm_fault",
+                          "encode_failure", "speed_limit"]
 
 
 @pytest.mark.parametrize("vector", VECTORS, ids=[f"{v['message']}-{i}" for i, v in enumerate(VECTORS)])

@@ -43,7 +43,7 @@ def frames(name):
 def counts(name):
     """Frame classes from a node's closing log line."""
     text = out(name).read_text()
-    found = dict((k, int(v)) for k, v in re.findall(r"\b(ok|lost_frames|wrong_length|bad_crc|repeated_counter|out_of_range|unknown_id)=(\d+)", text))
+    found = dict((k, int(v)) for k, v in re.findall(r"\b(ok|lost_frames|wrong_length|bad_crc|repeated_counter|wrong_sequence|out_of_range|unknown_id)=(\d+)", text))
     assert found, f"{name} has no closing counts:\n{text}"
     return found, text
 
@@ -55,7 +55,8 @@ def test_every_scenario_exited_cleanly():
 
 def test_lockstep_loop_tracks_within_the_offline_1khz_bounds(db):
     c, text = counts("lockstep-ctrl.txt")
-    assert "steps=6000" in text and c["ok"] == 6000, text
+    # the frames before arming (ten good ones from a running plant) are answered with zero
+    assert "steps=6000" in text and 6000 < c["ok"] < 6100, text
     diag = [db.decode_message(DIAG, d) for _, i, d in frames("lockstep-ctrl.log") if i == DIAG]
     assert len(diag) == 300, len(diag)  # one every 20 steps
     # diagnostic k is sent at control step 20·k + 1
@@ -81,9 +82,11 @@ def test_candump_capture_decodes_with_the_dbc(db):
 
 def test_injected_frames_are_counted_and_the_loop_keeps_running():
     c, text = counts("inject-ctrl.txt")
-    for kind in ["unknown_id", "wrong_length", "bad_crc", "repeated_counter"]:
+    # the replayed frame's counter is far from the live one: a wrong sequence, or a repeat
+    for kind in ["unknown_id", "wrong_length", "bad_crc"]:
         assert c[kind] >= 1, f"{kind}: {text}"
-    assert "steps=400" in text, "4 s at 100 Hz, to the end despite the injection"
+    assert c["wrong_sequence"] + c["repeated_counter"] >= 5, text
+    assert "steps=400" in text and "trips=0" in text, "4 s at 100 Hz, to the end despite the injection"
 
 
 def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_periods(db):
@@ -119,8 +122,112 @@ def test_the_nodes_recover_when_the_interface_goes_down_and_up_again():
     assert out("bus-down-ctrl.rc").read_text().strip() == "0"
     assert out("bus-down-plant.rc").read_text().strip() == "0"
     c, text = counts("bus-down-ctrl.txt")
-    assert "steps=400" in text, f"4 s at 100 Hz despite half a second without a bus: {text}"
+    # the outage trips the armed controller (sensors timeout, latched); reset and arm resume it,
+    # and its 4 s of control time count from the second arming
+    assert "trips=1" in text and "arms=2" in text, text
+    steps = int(re.search(r"steps=(\d+)", text).group(1))
+    assert steps >= 400, f"4 s at 100 Hz after the re-arming: {text}"
     errors = int(re.search(r"bus_errors=(\d+)", text).group(1))
     plant_text = out("bus-down-plant.txt").read_text()
     plant_errors = int(re.search(r"bus_errors=(\d+)", plant_text).group(1))
     assert errors + plant_errors > 0, "the outage was not noticed"
+
+
+TRIP_CAUSES = ["over_pressure_p1", "out_of_stroke", "position_jump", "wrong_sequence", "plant_fault"]
+STATUS_CONTROLLER, RIG_COMMAND = 0x702, 0x0F0
+
+
+def status_timeline(db, name):
+    """(t, state, trip cause) of every Status_Controller frame of a capture."""
+    rows = []
+    for t, i, d in frames(name):
+        if i == STATUS_CONTROLLER:
+            m = db.decode_message(i, d)
+            rows.append((t, str(m["State"]), str(m["TripCause"])))
+    return rows
+
+
+@pytest.mark.parametrize("cause", TRIP_CAUSES)
+def test_each_trip_cause_gives_its_code_stays_latched_and_clears_only_by_reset(db, cause):
+    assert out(f"trip-{cause}-ctrl.rc").read_text().strip() == "0"
+    rows = frames(f"trip-{cause}.candump")
+    resets = [t for t, i, _ in rows if i == RIG_COMMAND]
+    assert resets, "the reset was played"
+    timeline = status_timeline(db, f"trip-{cause}.candump")
+    armed = [t for t, state, _ in timeline if state == "running"]
+    assert armed, f"never armed: {timeline}"
+    tripped = [(t, c) for t, state, c in timeline if state == "fault"]
+    assert tripped, f"no trip: {timeline}"
+    assert {c for _, c in tripped} == {cause}, f"the cause reported: {tripped}"
+    # latched: every status between the trip and the reset says so, while good frames flow
+    between = [(state, c) for t, state, c in timeline if tripped[0][0] <= t < resets[0]]
+    assert all(s == ("fault", cause) for s in between), between
+    good_after = [t for t, i, _ in rows if i == SENSORS and tripped[0][0] < t < resets[0]]
+    assert len(good_after) >= 10, "the cause was gone for a while before the reset"
+    after = [(state, c) for t, state, c in timeline if t > resets[0] + 0.01]
+    assert after and all(s == ("disabled", "none") for s in after), f"reset clears, does not arm: {after}"
+    enabled_after_trip = [
+        t for t, i, d in rows
+        if i == COMMAND and t > tripped[0][0] and db.decode_message(i, d, decode_choices=False)["Enable"] == 1
+    ]
+    assert not enabled_after_trip, "no enabled command once tripped"
+
+
+def test_sync_frames_leave_the_watchdog_at_three_periods(db):
+    rows = frames("sync-flood.candump")
+    syncs = [t for t, i, _ in rows if i == 0x080]
+    last_sensors = max(t for t, i, _ in rows if i == SENSORS)
+    assert sum(1 for t in syncs if t < last_sensors) > 50, "Sync frames were on the bus while the loop ran"
+    trip = [t for t, i, d in rows if i == COMMAND and t > last_sensors and db.decode_message(i, d, decode_choices=False)["Enable"] == 0]
+    assert trip, "no zero command after the plant died"
+    delay = trip[0] - last_sensors
+    # at 50 Hz three periods are 60 ms; had a Sync frame switched the watchdog to the lock-step
+    # timeout (2 s in this run's node configuration), the safe state would have taken 2 s
+    assert delay <= 3 * 0.020 + STALL_ALLOWANCE, f"{delay * 1e3:.0f} ms"
+
+
+def test_an_extended_id_flood_is_counted_and_dropped_and_the_loop_runs_on(db):
+    assert out("ext-flood-ctrl.rc").read_text().strip() == "0"
+    c, text = counts("ext-flood-ctrl.txt")
+    extended = int(re.search(r"extended_frames=(\d+)", text).group(1))
+    assert extended >= 1000, text
+    assert "reopens=0" in text and "trips=0" in text and "steps=300" in text, text
+    # every Sensors frame answered: as many commands as Sensors frames while armed
+    rows = frames("ext-flood.candump")
+    sensors = [t for t, i, _ in rows if i == SENSORS]
+    commands = [t for t, i, _ in rows if i == COMMAND]
+    first, last = commands[0], commands[-1]
+    answered = sum(1 for t in sensors if first <= t < last)
+    assert abs(len(commands) - answered) <= 2, (len(commands), answered)
+
+
+def kill_trials():
+    n = int(out("kill-trials.txt").read_text())
+    return [(k, "plant" if k % 2 == 0 else "ctrl") for k in range(n)]
+
+
+def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
+    delays = {"plant": [], "ctrl": []}
+    for k, victim in kill_trials():
+        rows = frames(f"trial-{k}-{victim}.candump")
+        if victim == "plant":
+            last = max(t for t, i, _ in rows if i == SENSORS)
+            safe = [t for t, i, d in rows if i == COMMAND and t > last and db.decode_message(i, d, decode_choices=False)["Enable"] == 0]
+        else:
+            enabled = [t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1]
+            assert enabled, f"trial {k}: the controller never armed"
+            last = enabled[-1]
+            safe = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
+        assert safe, f"trial {k} ({victim}): no safe state"
+        delays[victim].append(safe[0] - last)
+    report = []
+    for victim, d in delays.items():
+        d = sorted(d)
+        report.append(
+            f"{victim} killed: {len(d)} trials, safe state after min {d[0] * 1e3:.0f} / median {d[len(d) // 2] * 1e3:.0f} / "
+            f"max {d[-1] * 1e3:.0f} ms (three periods: {3 * PERIOD * 1e3:.0f} ms)"
+        )
+    out("kill-trials.report").write_text("\n".join(report) + "\n")
+    print("\n".join(report))
+    for victim, d in delays.items():
+        assert all(2.5 * PERIOD <= x <= 3 * PERIOD + STALL_ALLOWANCE for x in d), (victim, sorted(d))

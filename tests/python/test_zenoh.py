@@ -110,7 +110,7 @@ def test_the_schemas_reject_what_does_not_fit():
             {k: v for k, v in sensors.items() if k != "x_m"},  # a field missing
             {**sensors, "x_mm": 250.0},  # a field unknown
             {**sensors, "x_m": "0.25"},  # a number as text
-            {**sensors, "counter": 15},  # out of the counter's range
+            {**sensors, "counter": 16},  # out of the counter's range
         ],
         "controller": [
             {**controller, "algorithm": "lqr"},

@@ -153,7 +153,7 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
     let log = write_file(
         dir.path(),
         "capture.log",
-        "(1700000000.000100) vcan0 101#3703093D6400CC00\n(1700000000.000200) vcan0 101#3703093D6400CC00\n\
+        "(1700000000.000100) vcan0 101#1A03093D6400CC00\n(1700000000.000200) vcan0 101#1A03093D6400CC00\n\
          (1700000000.000300) vcan0 555#01\n(1700000000.000400) vcan0 101#FF00\nnot a candump line\n",
     );
     let o = run("controller", &["replay", &log, "--print"]);
@@ -162,7 +162,7 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
     let summary = stdout.lines().last().unwrap();
     assert_eq!(
         summary,
-        "frames=4 malformed_lines=1 ok=1 lost_frames=0 wrong_length=1 bad_crc=0 repeated_counter=1 out_of_range=0 unknown_id=1"
+        "frames=4 malformed_lines=1 ok=1 lost_frames=0 wrong_length=1 bad_crc=0 repeated_counter=1 wrong_sequence=0 out_of_range=0 unknown_id=1"
     );
     assert!(stdout.contains("\"x_m\":0.25"), "{stdout}");
     assert_usage_error("controller", &["replay".into(), "/no/such.log".into()], "cannot read");

@@ -30,8 +30,10 @@ fn plant_node(lockstep: bool) -> PlantNode {
     PlantNode::new(plant, config).unwrap()
 }
 
-fn controller_node(algorithm: AlgorithmId, duration_s: f64) -> ControllerNode {
-    let config = ControllerNodeConfig { duration_s: Some(duration_s), ..ControllerNodeConfig::default() };
+/// A controller armed at start (`--arm`), in lock-step with the plant or not (`--lockstep`).
+fn controller_node(algorithm: AlgorithmId, duration_s: f64, lockstep: bool) -> ControllerNode {
+    let config =
+        ControllerNodeConfig { duration_s: Some(duration_s), arm: true, lockstep, ..ControllerNodeConfig::default() };
     ControllerNode::new(
         algorithm,
         &ControllerConfig::default(),
@@ -49,7 +51,7 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     let (mut plant_tx, mut ctrl_tx) = (bus.endpoint(), bus.endpoint());
     let mut plant = plant_node(true);
     let max_error_m = Cell::new(0.0f64);
-    let mut ctrl = controller_node(AlgorithmId::Proposed, 6.0);
+    let mut ctrl = controller_node(AlgorithmId::Proposed, 6.0, true);
     let (c, p) = run_pair(
         (&mut ctrl, &mut ctrl_tx, watch_error(&max_error_m)),
         (&mut plant, &mut plant_tx, |_| {}),
@@ -59,11 +61,13 @@ async fn lockstep_over_the_bus_tracks_within_the_offline_1khz_bounds() {
     let (p, c) = (p.unwrap(), c.unwrap());
     assert_eq!(ctrl.stats().steps, 6000, "6 s of control time at 1 kHz");
     assert_eq!(ctrl.events_dropped(), 0, "the runner drains every event");
-    // every command advanced one period, the final zero command too
-    assert_eq!(plant.stats().periods, 6001);
+    // every command advanced one period: the zero commands before arming (ten good frames from a
+    // running plant), the 6000 steps and the final zero command
+    let before_arming = plant.stats().periods - 6001;
+    assert!((9..100).contains(&before_arming), "{before_arming} periods before arming");
     let max_error_m = max_error_m.get();
     assert!(max_error_m < 0.5e-3, "max |e| after 2 s = {:.3} mm", max_error_m * 1e3);
-    assert_eq!(ctrl.stats().frames[FrameClass::Ok.index()], 6000);
+    assert_eq!(ctrl.stats().frames[FrameClass::Ok.index()], 6000 + before_arming, "every frame was good");
     assert!(c.reaction.count() >= 6000 && p.sent >= 6000);
     // the last command is zero speed, so the plant's pump stands still
     assert_eq!(plant.speed_rad_s(), 0.0);
@@ -77,7 +81,7 @@ async fn faults_on_the_wire_are_counted_and_the_loop_keeps_running() {
     let mut ctrl_tx = bus.endpoint();
     let mut plant = plant_node(true);
     let max_error_m = Cell::new(0.0f64);
-    let mut ctrl = controller_node(AlgorithmId::Bsmc, 3.0);
+    let mut ctrl = controller_node(AlgorithmId::Bsmc, 3.0, true);
     let invalid = Cell::new(0u64);
     let mut watch = watch_error(&max_error_m);
     let on_event = |event: NodeEvent<ControlStep>| {
@@ -109,7 +113,13 @@ async fn a_silent_peer_trips_each_watchdog_within_three_periods() {
     let bus = InProcessBus::new(64);
     let mut fake_plant = bus.endpoint();
     let mut ctrl_tx = bus.endpoint();
-    let mut ctrl = controller_node(AlgorithmId::Pid, 10.0);
+    let mut ctrl = {
+        let safety = ehps_algorithms::safety::SafetyConfig { arm_after_frames: 1, ..Default::default() };
+        let config =
+            ControllerNodeConfig { duration_s: Some(10.0), arm: true, safety, ..ControllerNodeConfig::default() };
+        let (c, p) = (ControllerConfig::default(), PlantParams::default());
+        ControllerNode::new(AlgorithmId::Pid, &c, &p, ReferenceSpec::default(), config, 1).unwrap()
+    };
     let sensors = {
         let mut tx = ehps_protocol::E2eSender::new(ehps_protocol::CanIds::default());
         tx.encode(&ehps_protocol::Message::Sensors(ehps_protocol::Sensors { x_m: 0.25, p1_pa: 1e5, p2_pa: 2e5 }))
@@ -179,7 +189,7 @@ async fn bus_trouble_reaches_the_controllers_status_and_clears_when_frames_flow(
     let (mut plant_tx, ctrl_inner, mut watcher) = (bus.endpoint(), bus.endpoint(), bus.endpoint());
     let mut ctrl_tx = LosesOneFrame { inner: ctrl_inner, after: 500, seen: 0 };
     let mut plant = plant_node(true);
-    let mut ctrl = controller_node(AlgorithmId::Pid, 1.0);
+    let mut ctrl = controller_node(AlgorithmId::Pid, 1.0, true);
     let trouble = std::cell::RefCell::new(Vec::new());
     let on_event = |event: NodeEvent<ControlStep>| {
         if let NodeEvent::BusTrouble { recovered } = event {

@@ -50,7 +50,12 @@ fn the_loop_allocates_nothing_per_period() {
         let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
         let mut plant =
             PlantNode::new(plant, PlantNodeConfig { lockstep: true, ..PlantNodeConfig::default() }).unwrap();
-        let config = ControllerNodeConfig { duration_s: Some(7.0), ..ControllerNodeConfig::default() };
+        let config = ControllerNodeConfig {
+            duration_s: Some(7.0),
+            arm: true,
+            lockstep: true,
+            ..ControllerNodeConfig::default()
+        };
         let mut ctrl = ControllerNode::new(
             algorithm,
             &ControllerConfig::default(),

@@ -17,7 +17,7 @@ sleep 0.3
 "$PLANT" run --bus vcan0 --lockstep --record "$OUT/lockstep-plant.log" > "$OUT/lockstep-plant.txt" 2>&1 &
 P=$!
 sleep 0.3
-timeout 300 "$CTRL" run --bus vcan0 --algorithm proposed --duration 6 --record "$OUT/lockstep-ctrl.log" > "$OUT/lockstep-ctrl.txt" 2>&1
+timeout 300 "$CTRL" run --bus vcan0 --algorithm proposed --duration 6 --lockstep --arm --record "$OUT/lockstep-ctrl.log" > "$OUT/lockstep-ctrl.txt" 2>&1
 echo $? > "$OUT/lockstep-ctrl.rc"
 kill -TERM $P
 wait $P
@@ -29,7 +29,7 @@ step "injected frames: unknown ID, wrong length, bad CRC, stale counter (real ti
 VALID=$(cat "$OUT/valid-sensors.hex")
 "$PLANT" run --bus vcan0 --rate 100 > "$OUT/inject-plant.txt" 2>&1 &
 P=$!
-timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 > "$OUT/inject-ctrl.txt" 2>&1 &
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm > "$OUT/inject-ctrl.txt" 2>&1 &
 C=$!
 sleep 1.5
 cansend vcan0 555#0011
@@ -53,7 +53,7 @@ step "killing the plant emulator: the controller's safe state (real time, 20 Hz)
 candump -L -r 8388608 vcan0 > "$OUT/kill-plant.candump" &
 DUMP=$!
 sleep 0.3
-"$CTRL" run --bus vcan0 --algorithm pid --rate 20 > "$OUT/kill-plant-ctrl.txt" 2>&1 &
+"$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > "$OUT/kill-plant-ctrl.txt" 2>&1 &
 C=$!
 "$PLANT" run --bus vcan0 --rate 20 > "$OUT/kill-plant-plant.txt" 2>&1 &
 P=$!
@@ -72,7 +72,7 @@ DUMP=$!
 sleep 0.3
 "$PLANT" run --bus vcan0 --rate 20 > "$OUT/kill-ctrl-plant.txt" 2>&1 &
 P=$!
-"$CTRL" run --bus vcan0 --algorithm pid --rate 20 > "$OUT/kill-ctrl-ctrl.txt" 2>&1 &
+"$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > "$OUT/kill-ctrl-ctrl.txt" 2>&1 &
 C=$!
 sleep 2
 kill -KILL $C
@@ -82,18 +82,106 @@ wait $P
 echo $? > "$OUT/kill-ctrl-plant.rc"
 sleep 0.3
 kill $DUMP
-step "the interface goes down and up again: both nodes recover (real time, 100 Hz)"
+step "the interface goes down and up again: the controller trips, latched; reset and arm resume (real time, 100 Hz)"
 "$PLANT" run --bus vcan0 --rate 100 > "$OUT/bus-down-plant.txt" 2>&1 &
 P=$!
-timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 > "$OUT/bus-down-ctrl.txt" 2>&1 &
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm > "$OUT/bus-down-ctrl.txt" 2>&1 &
 C=$!
 sleep 1.5
 ip link set vcan0 down
 sleep 0.5
 ip link set vcan0 up
+sleep 1
+"$CTRL" command --bus vcan0 reset > "$OUT/bus-down-reset.txt" 2>&1
+sleep 0.2
+"$CTRL" command --bus vcan0 arm >> "$OUT/bus-down-reset.txt" 2>&1
 wait $C
 echo $? > "$OUT/bus-down-ctrl.rc"
 kill -TERM $P
 wait $P
 echo $? > "$OUT/bus-down-plant.rc"
+
+# Each trip cause by injected frames: a pre-generated candump log (tests/vm/frames.py, on the host)
+# plays the plant at 20 Hz: good frames (the controller arms after ten), the cause, good frames
+# again (the trip stays latched), a RigCommand reset, good frames (disabled, not armed).
+for CAUSE in $(cat "$OUT/trip-causes.txt"); do
+  step "trip cause $CAUSE by injected frames (real time, 20 Hz)"
+  candump -L -r 8388608 vcan0 > "$OUT/trip-$CAUSE.candump" &
+  DUMP=$!
+  sleep 0.3
+  "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm --node-config "$OUT/trip-node.toml" > "$OUT/trip-$CAUSE-ctrl.txt" 2>&1 &
+  C=$!
+  sleep 0.5
+  canplayer -I "$OUT/trip-$CAUSE.log"
+  sleep 0.3
+  kill -TERM $C
+  wait $C
+  echo $? > "$OUT/trip-$CAUSE-ctrl.rc"
+  sleep 0.3
+  kill $DUMP
+done
+
+step "foreign traffic: Sync frames beside a real-time run leave the watchdog at three periods (50 Hz)"
+candump -L -r 8388608 vcan0 > "$OUT/sync-flood.candump" &
+DUMP=$!
+sleep 0.3
+"$CTRL" run --bus vcan0 --algorithm pid --rate 50 --arm --node-config "$OUT/sync-node.toml" > "$OUT/sync-flood-ctrl.txt" 2>&1 &
+C=$!
+"$PLANT" run --bus vcan0 --rate 50 > "$OUT/sync-flood-plant.txt" 2>&1 &
+P=$!
+cangen vcan0 -I 080 -L 4 -D i -g 5 -n 300 &
+G=$!
+sleep 2
+kill -KILL $P
+sleep 1
+wait $G
+kill -TERM $C
+wait $C
+sleep 0.3
+kill $DUMP
+
+step "foreign traffic: a flood of extended-ID frames beside the loop (real time, 100 Hz)"
+candump -L -r 8388608 vcan0 > "$OUT/ext-flood.candump" &
+DUMP=$!
+sleep 0.3
+"$PLANT" run --bus vcan0 --rate 100 > "$OUT/ext-flood-plant.txt" 2>&1 &
+P=$!
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 3 --arm > "$OUT/ext-flood-ctrl.txt" 2>&1 &
+C=$!
+sleep 0.5
+cangen vcan0 -e -g 1 -n 2000 &
+G=$!
+wait $C
+echo $? > "$OUT/ext-flood-ctrl.rc"
+wait $G
+kill -TERM $P
+wait $P
+sleep 0.3
+kill $DUMP
+
+# The kill trials: $EHPS_KILL_TRIALS (default 100) times, alternately the plant emulator and the
+# controller killed once the loop is armed, at 20 Hz; each trial's capture is checked by
+# tests/python/test_vcan.py.
+TRIALS=$(cat "$OUT/kill-trials.txt")
+i=0
+while [ $i -lt "$TRIALS" ]; do
+  if [ $((i % 2)) -eq 0 ]; then VICTIM=plant; else VICTIM=ctrl; fi
+  step "kill trial $i: $VICTIM"
+  candump -L -r 8388608 vcan0 > "$OUT/trial-$i-$VICTIM.candump" &
+  DUMP=$!
+  sleep 0.2
+  "$PLANT" run --bus vcan0 --rate 20 > /dev/null 2>&1 &
+  P=$!
+  "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > /dev/null 2>&1 &
+  C=$!
+  sleep 1.5
+  if [ $VICTIM = plant ]; then kill -KILL $P; else kill -KILL $C; fi
+  sleep 0.6
+  kill -TERM $P $C 2> /dev/null
+  wait $P $C 2> /dev/null
+  sleep 0.2
+  kill $DUMP
+  wait $DUMP 2> /dev/null
+  i=$((i + 1))
+done
 step done

@@ -21,6 +21,7 @@ pub mod levant;
 pub mod node;
 pub mod pid;
 pub mod rbf;
+pub mod safety;
 pub mod scenario;
 pub mod study;
 mod types;

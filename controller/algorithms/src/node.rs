@@ -1,13 +1,20 @@
-//! The controller as a bus node, sans IO: each valid `Sensors` frame is one control step and one
-//! `PumpCommand` in the same call; `Status` about 10 Hz and the `ControllerDiag*` frames at a
-//! lower rate on the runner's clock; a watchdog for a silent plant.
+//! The controller as a bus node, sans IO, with the safety supervisor ([`crate::safety`]) between
+//! the algorithm and the bus.
 //!
-//! Control time is the number of steps taken times the period, so `duration_s` means control
-//! time in lock-step and real time alike. Watchdog: no valid `Sensors` for `watchdog_periods`
-//! periods (in lock-step, recognised by `Sync` frames, for `lockstep_timeout_s` of wall time)
-//! sends zero speed with `Enable` = 0 (once per period while it lasts) and reports
-//! `SENSORS_TIMEOUT` in `Status`; the next valid frame resumes the loop. Invalid frames are
-//! counted by class and dropped.
+//! Each valid `Sensors` frame is judged by the supervisor and answered in the same call by one
+//! `PumpCommand`: the algorithm's (limited) command when armed, zero speed with `Enable` = 0 when
+//! disabled, holding or tripped (and, with no `Sensors` coming, every period from the timer);
+//! `Status` about 10 Hz and at once on a change of state, with the trip cause; the
+//! `ControllerDiag*` frames at a lower rate. `RigCommand` arms, disarms and resets; the plant's
+//! `Status` counts (a fault trips, a safe stop holds).
+//!
+//! Time: `dt` of each step is the measured interval between the frames used (in lock-step, the
+//! period times one plus the frames lost), and control time, which drives the reference and
+//! `duration_s`, is the sum of those intervals since arming: a lost frame neither shifts the
+//! reference nor scales the integrators. Lock-step is only what the configuration says
+//! (`lockstep`, `--lockstep`), never inferred from a frame: the `Sync` identifier is CANopen's
+//! SYNC on a real bus. Watchdog: no valid `Sensors` for `watchdog_periods` periods
+//! (`lockstep_timeout_s` of wall time in lock-step) trips when armed (`sensors_timeout`, latched).
 //!
 //! Events ([`Node::poll_event`]): every control step ([`ControlStep`], with the algorithm's
 //! output), every state change, bus trouble and every invalid `Sensors` frame by class.
@@ -15,12 +22,14 @@
 use ehps_plant_model::PlantParams;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
-    AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eReceiver, E2eSender, EventQueue, FrameClass, Message,
-    MessageKind, Node, NodeEvent, NodeId, NodeState, PumpCommand, StatusReporter,
+    AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eConfig, E2eReceiver, E2eSender, EventQueue, FrameClass, Message,
+    MessageKind, Node, NodeEvent, NodeId, NodeState, ProtocolError, PumpCommand, RigCommandKind, RigCommandReceiver,
+    Sensors, StatusReporter, TripCause,
 };
 use serde::{Deserialize, Serialize};
 
 use crate::algorithms::{AnyController, AnyOutput, ControllerConfig};
+use crate::safety::{Mode, SafetyConfig, SoftStart, Supervisor, Verdict};
 use crate::scenario::ReferenceSpec;
 use crate::types::{ControlInput, Internals, Reference};
 use crate::ControlError;
@@ -31,17 +40,25 @@ use crate::ControlError;
 pub struct ControllerNodeConfig {
     /// Control rate, Hz (the plant's `Sensors` rate).
     pub rate_hz: f64,
-    /// Periods without valid `Sensors` before the safe state.
+    /// Periods without valid `Sensors` before the watchdog trips.
     pub watchdog_periods: u32,
-    /// In lock-step runs (recognised by the plant's `Sync` frames) the periods have no wall-clock
-    /// length: the watchdog waits this long instead, s.
+    /// Lock-step: the plant advances one period per command, so periods have no wall-clock length
+    /// and `dt` is the period (never inferred from `Sync` frames).
+    pub lockstep: bool,
+    /// In lock-step the watchdog waits this long instead, s (wall time).
     pub lockstep_timeout_s: f64,
+    /// Arm at start (`--arm`), once `[safety] arm_after_frames` good frames have come.
+    pub arm: bool,
     /// `Status` period, s.
     pub status_period_s: f64,
     /// `ControllerDiag*` period, s.
     pub diag_period_s: f64,
-    /// End after this much control time, s (none: run until stopped).
+    /// End after this much control time (since arming), s (none: run until stopped).
     pub duration_s: Option<f64>,
+    /// Limits, arming and the soft start.
+    pub safety: SafetyConfig,
+    /// The E2E receiver (largest counter jump still taken as lost frames).
+    pub e2e: E2eConfig,
     /// CAN identifiers.
     pub ids: CanIds,
 }
@@ -51,10 +68,14 @@ impl Default for ControllerNodeConfig {
         Self {
             rate_hz: 1000.0,
             watchdog_periods: 3,
+            lockstep: false,
             lockstep_timeout_s: 0.25,
+            arm: false,
             status_period_s: 0.1,
             diag_period_s: 0.02,
             duration_s: None,
+            safety: SafetyConfig::default(),
+            e2e: E2eConfig::default(),
             ids: CanIds::default(),
         }
     }
@@ -65,23 +86,31 @@ impl Default for ControllerNodeConfig {
 pub struct ControllerStats {
     /// Control steps taken.
     pub steps: u64,
-    /// Received frames by [`FrameClass`] (index [`FrameClass::index`]), `Sensors` only.
+    /// Received `Sensors` frames by [`FrameClass`] (index [`FrameClass::index`]).
     pub frames: [u64; FrameClass::COUNT],
     /// Times the watchdog fired.
     pub timeouts: u64,
+    /// Times the supervisor armed.
+    pub arms: u64,
+    /// Times it tripped.
+    pub trips: u64,
+    /// Valid `Sensors` frames not used because they were implausible.
+    pub implausible: u64,
 }
 
 /// One control step as the node took it: what it measured, the reference, and the algorithm's
 /// output with its internals.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlStep {
-    /// Control time at the start of the step, s.
+    /// Control time at the start of the step (since arming), s.
     pub t_s: f64,
+    /// The interval the step covered, s.
+    pub dt_s: f64,
     /// The step's input: measured signals and the reference.
     pub input: ControlInput,
     /// The algorithm's output.
     pub output: AnyOutput,
-    /// The pump speed sent, rad/s.
+    /// The pump speed sent (limited by the supervisor), rad/s.
     pub speed_rad_s: f64,
 }
 
@@ -95,33 +124,50 @@ impl ControlStep {
 /// Events held for the runner; a few per call at most, so this is room to spare.
 const EVENT_CAPACITY: usize = 64;
 
+/// How the algorithm is rebuilt on arming.
+#[derive(Debug, Clone)]
+struct AlgorithmRecipe {
+    algorithm: AlgorithmId,
+    controllers: ControllerConfig,
+    nominal: PlantParams,
+    seed: u64,
+}
+
 /// The controller node.
 #[derive(Debug)]
 pub struct ControllerNode {
     config: ControllerNodeConfig,
-    algorithm: AlgorithmId,
+    recipe: AlgorithmRecipe,
     controller: AnyController,
     reference: ReferenceSpec,
+    soft_start: Option<SoftStart>,
+    supervisor: Supervisor,
     k_dr: f64,
     tx: E2eSender,
     rx: E2eReceiver,
-    period_s: f64,
     period_us: u64,
     status: StatusReporter,
     events: EventQueue<ControlStep>,
     next_status_us: u64,
+    /// When the watchdog fires if no valid `Sensors` comes.
     next_timeout_us: Option<u64>,
+    /// When the timer sends the next zero command if no `Sensors` frame was answered.
+    next_idle_us: u64,
+    last_used_us: Option<u64>,
+    control_time_us: u64,
+    held: PumpCommand,
     next_diag_step: u64,
     diag_every: u64,
     last: Option<ControlStep>,
+    rig_rx: RigCommandReceiver,
     finished: bool,
-    lockstep: bool,
     stats: ControllerStats,
 }
 
 impl ControllerNode {
     /// A node running `algorithm` on `reference`, with the nominal plant (K_dr turns volts into
-    /// the pump speed the bus carries; the BSMC's model).
+    /// the pump speed the bus carries; the BSMC's model). A reference outside the stroke limits of
+    /// `[safety]` is a configuration error.
     pub fn new(
         algorithm: AlgorithmId,
         controllers: &ControllerConfig,
@@ -151,26 +197,35 @@ impl ControllerNode {
             crate::error::require_positive("node", &[("duration_s", d)])?;
         }
         config.ids.validate().map_err(|e| ControlError::Config(e.to_string()))?;
+        config.e2e.validate().map_err(|e| ControlError::Config(e.to_string()))?;
         reference.check_loaded()?;
+        let (lo, hi) = reference.span();
+        config.safety.check_reference_span(lo, hi)?;
+        let recipe = AlgorithmRecipe { algorithm, controllers: controllers.clone(), nominal: nominal.clone(), seed };
         let period_s = 1.0 / config.rate_hz;
         Ok(Self {
             controller: AnyController::new(algorithm, controllers, nominal, seed)?,
-            algorithm,
+            recipe,
             reference,
+            soft_start: None,
+            supervisor: Supervisor::new(config.safety.clone(), config.arm)?,
             k_dr: nominal.k_dr_rad_s_per_v,
             tx: E2eSender::new(config.ids.clone()),
-            rx: E2eReceiver::new(config.ids.clone()),
-            period_s,
+            rx: E2eReceiver::with_config(config.ids.clone(), config.e2e.clone()),
             period_us: (period_s * 1e6).round() as u64,
             status: StatusReporter::new(NodeId::Controller, fault::INVALID_FRAMES),
             events: EventQueue::new(EVENT_CAPACITY),
             next_status_us: 0,
             next_timeout_us: None,
+            next_idle_us: 0,
+            last_used_us: None,
+            control_time_us: 0,
+            held: PumpCommand { speed_rad_s: 0.0, enable: false },
             next_diag_step: 0,
             diag_every: (config.diag_period_s / period_s).round().max(1.0) as u64,
             last: None,
+            rig_rx: RigCommandReceiver::default(),
             finished: false,
-            lockstep: false,
             stats: ControllerStats::default(),
             config,
         })
@@ -186,14 +241,19 @@ impl ControllerNode {
         self.status.state()
     }
 
+    /// The supervisor's state.
+    pub fn mode(&self) -> Mode {
+        self.supervisor.mode()
+    }
+
     /// Events lost because nobody drained them (see [`EventQueue`]).
     pub fn events_dropped(&self) -> u64 {
         self.events.dropped()
     }
 
-    /// Control time so far, s.
+    /// Control time since arming, s.
     pub fn control_time_s(&self) -> f64 {
-        self.stats.steps as f64 * self.period_s
+        self.control_time_us as f64 * 1e-6
     }
 
     /// The last control step.
@@ -201,30 +261,45 @@ impl ControllerNode {
         self.last.as_ref()
     }
 
+    /// Queues a frame; a message that does not encode trips (`encode_failure`): never silence.
     fn push(&mut self, message: Message, out: &mut Vec<CanFrame>) {
-        // Commands are saturated and diagnostics clamped before encoding, so this cannot fail.
-        if let Ok(frame) = self.tx.encode(&message) {
-            out.push(frame);
+        match self.tx.encode(&message) {
+            Ok(frame) => out.push(frame),
+            Err(_) => {
+                self.supervisor.trip(TripCause::EncodeFailure);
+                self.follow_supervisor();
+            }
         }
     }
 
-    fn set_state(&mut self, to: NodeState) {
-        if self.status.set_state(to, &mut self.events) {
+    /// Brings the reported state and trip cause in line with the supervisor's mode.
+    fn follow_supervisor(&mut self) {
+        let mode = self.supervisor.mode();
+        if matches!(mode, Mode::Tripped(_)) && self.status.state() != NodeState::Fault {
+            self.stats.trips += 1;
+        }
+        self.status.set_trip_cause(mode.trip_cause());
+        if self.status.set_state(mode.node_state(), &mut self.events) {
             // a state change is reported at once, not at the next 10 Hz status
             self.next_status_us = 0;
         }
     }
 
     fn watchdog_us(&self) -> u64 {
-        if self.lockstep {
+        if self.config.lockstep {
             (self.config.lockstep_timeout_s * 1e6).round() as u64
         } else {
             u64::from(self.config.watchdog_periods) * self.period_us
         }
     }
 
+    /// Zero speed with `Enable` = 0: what every state but armed sends.
     fn zero_command(&mut self, out: &mut Vec<CanFrame>) {
-        self.push(Message::PumpCommand(PumpCommand { speed_rad_s: 0.0, enable: false }), out);
+        self.held = PumpCommand { speed_rad_s: 0.0, enable: false };
+        // a zero command always encodes
+        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
+            out.push(frame);
+        }
     }
 
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
@@ -234,7 +309,7 @@ impl ControllerNode {
 
     fn send_diag(&mut self, output: &AnyOutput, x_ref_m: f64, out: &mut Vec<CanFrame>) {
         let diag = ControllerDiag {
-            algorithm: self.algorithm,
+            algorithm: self.recipe.algorithm,
             x_ref_m,
             error_m: output.error_m(),
             sliding_surface_m_s: output.sliding_surface(),
@@ -244,19 +319,88 @@ impl ControllerNode {
         self.push(Message::InnerGains(output.inner_gains().saturated()), out);
     }
 
-    fn control_step(&mut self, now_us: u64, x_m: f64, p1_pa: f64, p2_pa: f64, out: &mut Vec<CanFrame>) {
+    /// The interval this frame covers: measured in real time, the period (times one plus the
+    /// frames lost) in lock-step.
+    fn interval_us(&self, now_us: u64, lost_frames: u8) -> u64 {
+        if self.config.lockstep {
+            return self.period_us * (1 + u64::from(lost_frames));
+        }
+        match self.last_used_us {
+            // a measured interval is at least a tenth of a period: two frames in one wake-up
+            // are still two periods of the plant
+            Some(last) => now_us.saturating_sub(last).max(self.period_us / 10),
+            None => self.period_us,
+        }
+    }
+
+    /// On arming: the algorithm afresh (every integrator, estimate and network at its initial
+    /// value: nothing of an earlier run can kick the pump), control time from zero, and the
+    /// reference from the measured position.
+    fn start_armed(&mut self, x_m: f64) -> Result<(), ControlError> {
+        let r = &self.recipe;
+        self.controller = AnyController::new(r.algorithm, &r.controllers, &r.nominal, r.seed)?;
+        self.control_time_us = 0;
+        self.last_used_us = None;
+        self.next_diag_step = self.stats.steps;
+        let reference = &self.reference;
+        self.soft_start = Some(SoftStart::new(self.supervisor.config(), x_m, |t| reference.at(t).x_m));
+        self.stats.arms += 1;
+        Ok(())
+    }
+
+    fn on_sensors(&mut self, now_us: u64, sensors: Sensors, lost_frames: u8, out: &mut Vec<CanFrame>) {
+        let dt_us = self.interval_us(now_us, lost_frames);
+        let verdict = self.supervisor.on_sensors(&sensors, dt_us as f64 * 1e-6);
+        if verdict == Verdict::ArmedNow && self.start_armed(sensors.x_m).is_err() {
+            // the recipe was validated at construction, so this cannot happen; if it did, the
+            // pump must not move
+            self.supervisor.trip(TripCause::AlgorithmFault);
+        }
+        self.stats.implausible = self.supervisor.implausible_frames();
+        match (verdict, self.supervisor.mode()) {
+            (Verdict::Step | Verdict::ArmedNow, Mode::Armed) => {
+                let dt_us = if verdict == Verdict::ArmedNow { self.period_us } else { dt_us };
+                self.control_step(now_us, sensors, dt_us, out);
+            }
+            (Verdict::Discard, Mode::Armed) => {
+                // not used: the last command stands for this period
+                if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
+                    out.push(frame);
+                }
+            }
+            _ => self.zero_command(out),
+        }
+        if !matches!(verdict, Verdict::Step | Verdict::ArmedNow | Verdict::Discard) {
+            // not stepped: the next step's interval starts from its own frame, not from before
+            // a hold
+            self.last_used_us = None;
+        }
+        self.follow_supervisor();
+        self.status.clear(fault::SENSORS_TIMEOUT);
+    }
+
+    fn control_step(&mut self, now_us: u64, sensors: Sensors, dt_us: u64, out: &mut Vec<CanFrame>) {
         let t_s = self.control_time_s();
-        let input = ControlInput { x_m, p1_pa, p2_pa, reference: self.reference.at(t_s) };
-        let output = self.controller.step(&input, self.period_s);
-        let command = PumpCommand { speed_rad_s: output.u_v() * self.k_dr, enable: true }.saturated();
-        self.push(Message::PumpCommand(command), out);
+        let dt_s = dt_us as f64 * 1e-6;
+        let scenario = self.reference.at(t_s);
+        let reference = self.soft_start.map_or(scenario, |soft| soft.at(t_s, scenario));
+        let input = ControlInput { x_m: sensors.x_m, p1_pa: sensors.p1_pa, p2_pa: sensors.p2_pa, reference };
+        let output = self.controller.step(&input, dt_s);
+        let Some(speed_rad_s) = self.supervisor.limit_speed(output.u_v() * self.k_dr, dt_s) else {
+            // a non-finite command tripped the supervisor
+            self.zero_command(out);
+            return;
+        };
+        self.held = PumpCommand { speed_rad_s, enable: true };
+        self.push(Message::PumpCommand(self.held), out);
         self.stats.steps += 1;
-        self.next_timeout_us = Some(now_us + self.watchdog_us());
+        self.last_used_us = Some(now_us);
+        self.control_time_us += dt_us;
         if self.stats.steps >= self.next_diag_step {
             self.next_diag_step = self.stats.steps + self.diag_every;
             self.send_diag(&output, input.reference.x_m, out);
         }
-        let step = ControlStep { t_s, input, output, speed_rad_s: command.speed_rad_s };
+        let step = ControlStep { t_s, dt_s, input, output, speed_rad_s };
         self.events.push(NodeEvent::Step(step));
         self.last = Some(step);
         if let Some(d) = self.config.duration_s {
@@ -265,6 +409,30 @@ impl ControllerNode {
                 self.zero_command(out);
             }
         }
+    }
+
+    /// A `RigCommand` frame (see [`RigCommandReceiver`] for why its counter is taken apart).
+    fn on_rig_frame(&mut self, frame: &CanFrame, out: &mut Vec<CanFrame>) {
+        match self.rig_rx.take(frame, &self.config.ids) {
+            Ok(Some(command)) => self.on_rig_command(command, out),
+            Ok(None) => {}
+            Err(e) => {
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(FrameClass::of(&Err(e))));
+            }
+        }
+    }
+
+    fn on_rig_command(&mut self, command: RigCommandKind, out: &mut Vec<CanFrame>) {
+        match command {
+            RigCommandKind::Arm => self.supervisor.request_arm(),
+            RigCommandKind::Disarm => self.supervisor.disarm(),
+            RigCommandKind::Reset => self.supervisor.reset(),
+        }
+        if self.supervisor.mode() != Mode::Armed {
+            self.zero_command(out);
+        }
+        self.follow_supervisor();
     }
 }
 
@@ -275,28 +443,45 @@ impl Node for ControllerNode {
         if self.finished {
             return;
         }
-        // Only `Sensors` is for the controller (and `Sync`, which says the run is in lock-step);
-        // an unknown identifier is an invalid frame.
-        match self.config.ids.kind_of(frame.id()) {
-            Some(MessageKind::Sensors) | None => {}
-            Some(MessageKind::Sync) => {
-                self.lockstep = true;
-                return;
-            }
+        // `Sensors`, `RigCommand` and the plant's `Status` are for the controller; an unknown
+        // identifier is an invalid frame; `Sync` and the rest are someone else's.
+        let kind = self.config.ids.kind_of(frame.id());
+        match kind {
+            Some(MessageKind::Sensors | MessageKind::StatusPlant) | None => {}
+            Some(MessageKind::RigCommand) => return self.on_rig_frame(frame, out),
             Some(_) => return,
         }
         let result = self.rx.check(frame);
         let class = FrameClass::of(&result);
-        self.stats.frames[class.index()] += 1;
+        if matches!(kind, Some(MessageKind::Sensors) | None) {
+            self.stats.frames[class.index()] += 1;
+        }
         match result {
-            Ok(checked) => {
-                if let Message::Sensors(s) = checked.message {
-                    self.set_state(NodeState::Running);
-                    self.status.clear(fault::SENSORS_TIMEOUT);
-                    self.control_step(now_us, s.x_m, s.p1_pa, s.p2_pa, out);
+            Ok(checked) => match checked.message {
+                Message::Sensors(s) => {
+                    self.next_timeout_us = Some(now_us + self.watchdog_us());
+                    self.next_idle_us = now_us + self.period_us;
+                    self.on_sensors(now_us, s, checked.lost_frames, out);
                 }
-            }
-            Err(_) => {
+                Message::Status(s) if s.node == NodeId::Plant => {
+                    self.supervisor.on_plant_state(s.state);
+                    self.follow_supervisor();
+                }
+                _ => {}
+            },
+            Err(e) => {
+                if matches!(kind, Some(MessageKind::Sensors)) && matches!(e, ProtocolError::WrongSequence { .. }) {
+                    self.supervisor.on_wrong_sequence();
+                    if self.supervisor.mode() == Mode::Armed {
+                        // not used: the last command stands for this period
+                        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
+                            out.push(frame);
+                        }
+                    } else {
+                        self.zero_command(out);
+                    }
+                    self.follow_supervisor();
+                }
                 self.status.raise(fault::INVALID_FRAMES);
                 self.events.push(NodeEvent::InvalidFrame(class));
             }
@@ -306,14 +491,25 @@ impl Node for ControllerNode {
     fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if let Some(deadline) = self.next_timeout_us {
             if now_us >= deadline {
-                if self.state() != NodeState::Fault {
-                    self.stats.timeouts += 1;
-                }
-                self.set_state(NodeState::Fault);
+                self.stats.timeouts += 1;
+                self.supervisor.on_sensors_timeout();
                 self.status.raise(fault::SENSORS_TIMEOUT);
+                self.last_used_us = None;
+                self.next_timeout_us = None;
+                self.follow_supervisor();
+                // the safe state at once, then every period from the idle timer
                 self.zero_command(out);
-                self.next_timeout_us = Some(now_us + self.period_us);
+                self.next_idle_us = now_us + self.period_us;
             }
+        }
+        if !self.config.lockstep && now_us >= self.next_idle_us {
+            // no `Sensors` frame answered this period: the pump still hears zero every period
+            // unless armed (when armed, a silent plant is the watchdog's). Not in lock-step,
+            // where every command advances the plant a period and only frames are answered.
+            if self.supervisor.mode() != Mode::Armed {
+                self.zero_command(out);
+            }
+            self.next_idle_us = now_us + self.period_us;
         }
         if now_us >= self.next_status_us {
             self.send_status(out);
@@ -322,7 +518,12 @@ impl Node for ControllerNode {
     }
 
     fn next_deadline_us(&self) -> Option<u64> {
-        Some(self.next_timeout_us.map_or(self.next_status_us, |t| t.min(self.next_status_us)))
+        let mut next =
+            if self.config.lockstep { self.next_status_us } else { self.next_status_us.min(self.next_idle_us) };
+        if let Some(t) = self.next_timeout_us {
+            next = next.min(t);
+        }
+        Some(next)
     }
 
     fn finished(&self) -> bool {
@@ -330,7 +531,9 @@ impl Node for ControllerNode {
     }
 
     fn on_shutdown(&mut self, _now_us: u64, out: &mut Vec<CanFrame>) {
-        self.set_state(NodeState::SafeStop);
+        if self.status.set_state(NodeState::SafeStop, &mut self.events) {
+            self.next_status_us = 0;
+        }
         if !self.finished {
             // a finished run has sent its zero command already
             self.zero_command(out);
@@ -351,23 +554,29 @@ impl Node for ControllerNode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ehps_protocol::{decode, Sensors};
+    use ehps_protocol::{decode, RigCommand, Status};
+
+    /// A node armed at start after one good frame (the defaults wait for ten).
+    fn config(duration_s: Option<f64>) -> ControllerNodeConfig {
+        let safety = SafetyConfig { arm_after_frames: 1, ..SafetyConfig::default() };
+        ControllerNodeConfig { duration_s, arm: true, safety, ..ControllerNodeConfig::default() }
+    }
+
+    fn node_with(algorithm: AlgorithmId, config: ControllerNodeConfig) -> ControllerNode {
+        let (c, p) = (ControllerConfig::default(), PlantParams::default());
+        ControllerNode::new(algorithm, &c, &p, ReferenceSpec::default(), config, 1).unwrap()
+    }
 
     fn node(duration_s: Option<f64>) -> ControllerNode {
-        let config = ControllerNodeConfig { duration_s, ..ControllerNodeConfig::default() };
-        ControllerNode::new(
-            AlgorithmId::Pid,
-            &ControllerConfig::default(),
-            &PlantParams::default(),
-            ReferenceSpec::default(),
-            config,
-            1,
-        )
-        .unwrap()
+        node_with(AlgorithmId::Pid, config(duration_s))
     }
 
     fn sensors(tx: &mut E2eSender, x: f64) -> CanFrame {
         tx.encode(&Message::Sensors(Sensors { x_m: x, p1_pa: 1e5, p2_pa: 2e5 })).unwrap()
+    }
+
+    fn message(tx: &mut E2eSender, m: Message) -> CanFrame {
+        tx.encode(&m).unwrap()
     }
 
     fn commands(out: &[CanFrame]) -> Vec<PumpCommand> {
@@ -377,6 +586,20 @@ mod tests {
                 _ => None,
             })
             .collect()
+    }
+
+    fn statuses(out: &[CanFrame]) -> Vec<Status> {
+        out.iter()
+            .filter_map(|f| match decode(f, &CanIds::default()).ok()?.message {
+                Message::Status(s) => Some(s),
+                _ => None,
+            })
+            .collect()
+    }
+
+    fn plant_status(tx: &mut E2eSender, state: NodeState) -> CanFrame {
+        let status = Status { node: NodeId::Plant, state, fault_code: 0, trip_cause: TripCause::None };
+        message(tx, Message::Status(status))
     }
 
     #[test]
@@ -400,22 +623,195 @@ mod tests {
     }
 
     #[test]
-    fn silent_plant_gives_zero_speed_with_enable_off_after_three_periods() {
+    fn nothing_moves_until_armed_and_the_plant_state_counts() {
+        // defect: the first valid Sensors frame set Running and every command had Enable = 1
+        let mut n = node_with(AlgorithmId::Pid, ControllerNodeConfig::default());
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        for k in 0..50u64 {
+            n.on_frame(k * 1000, &sensors(&mut tx, 0.25), &mut out);
+        }
+        let c = commands(&out);
+        assert_eq!(c.len(), 50, "every period answered");
+        assert!(c.iter().all(|c| !c.enable && c.speed_rad_s == 0.0), "disabled: zero with Enable = 0");
+        assert_eq!(n.state(), NodeState::Disabled);
+        out.clear();
+        n.on_frame(
+            50_000,
+            &message(&mut tx, Message::RigCommand(RigCommand { command: RigCommandKind::Arm })),
+            &mut out,
+        );
+        for k in 51..61u64 {
+            n.on_frame(k * 1000, &sensors(&mut tx, 0.25), &mut out);
+        }
+        assert_eq!(n.state(), NodeState::Running, "armed by the bus after ten good frames");
+        assert!(commands(&out).last().unwrap().enable);
+        // defect: the plant's Status was thrown away
+        out.clear();
+        n.on_frame(61_000, &plant_status(&mut tx, NodeState::SafeStop), &mut out);
+        let steps = n.stats().steps;
+        n.on_frame(62_000, &sensors(&mut tx, 0.25), &mut out);
+        assert_eq!((n.state(), n.stats().steps), (NodeState::Holding, steps), "holds: no integration");
+        assert!(!commands(&out).last().unwrap().enable);
+        n.on_frame(63_000, &plant_status(&mut tx, NodeState::Fault), &mut out);
+        assert_eq!(n.mode(), Mode::Tripped(TripCause::PlantFault));
+        assert_eq!(statuses(&out).last().map(|s| s.trip_cause), None, "reported at the next timer");
+        n.on_timer(63_001, &mut out);
+        assert_eq!(
+            statuses(&out).last().map(|s| (s.state, s.trip_cause)),
+            Some((NodeState::Fault, TripCause::PlantFault))
+        );
+    }
+
+    #[test]
+    fn a_silent_plant_trips_latched_and_rearming_starts_the_algorithm_afresh() {
+        // defect: after a watchdog fault the next valid frame re-enabled at once with the old state
+        let mut n = node_with(AlgorithmId::Proposed, config(None));
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        let mut first_after_arm = Vec::new();
+        for round in 0..2 {
+            out.clear();
+            let t0 = round * 1_000_000;
+            for k in 0..200u64 {
+                n.on_frame(t0 + k * 1000, &sensors(&mut tx, 0.25 - 1e-6 * k as f64), &mut out);
+                if k == 1 {
+                    first_after_arm.push(n.last_step().map(|s| (s.output.u_v(), s.input.reference)));
+                }
+            }
+            out.clear();
+            n.on_timer(t0 + 199_000 + 2_999, &mut out);
+            assert!(commands(&out).is_empty());
+            n.on_timer(t0 + 199_000 + 3_000, &mut out);
+            let c = commands(&out);
+            assert_eq!((c.len(), c[0].enable, c[0].speed_rad_s), (1, false, 0.0), "zero at the third silent period");
+            assert_eq!(n.mode(), Mode::Tripped(TripCause::SensorsTimeout));
+            out.clear();
+            n.on_frame(t0 + 300_000, &sensors(&mut tx, 0.25), &mut out);
+            assert!(!commands(&out)[0].enable, "latched: a valid frame does not re-enable");
+            n.on_frame(
+                t0 + 301_000,
+                &message(&mut tx, Message::RigCommand(RigCommand { command: RigCommandKind::Reset })),
+                &mut out,
+            );
+            assert_eq!(n.mode(), Mode::Disabled, "reset clears, and does not arm");
+            n.on_frame(
+                t0 + 302_000,
+                &message(&mut tx, Message::RigCommand(RigCommand { command: RigCommandKind::Arm })),
+                &mut out,
+            );
+        }
+        assert_eq!(first_after_arm[0], first_after_arm[1], "the second arming starts from the same state as the first");
+        assert_eq!(n.stats().arms, 2);
+    }
+
+    #[test]
+    fn the_reference_starts_at_the_measured_position() {
+        // defect: the reference started at x_d(0) whatever the measured position
+        let mut n = node(None);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_frame(0, &sensors(&mut tx, 0.20), &mut out);
+        let r = *n.last_step().unwrap().reference();
+        assert!((r.x_m - 0.20).abs() < 1e-9 && r.v_m_s.abs() < 1e-9, "{r:?}");
+    }
+
+    #[test]
+    fn a_reference_outside_the_stroke_limits_is_refused() {
+        let reference = ReferenceSpec::Sine { offset_m: 0.25, amplitude_m: 0.245, period_s: 10.0 };
+        let (c, p) = (ControllerConfig::default(), PlantParams::default());
+        let e = ControllerNode::new(AlgorithmId::Pid, &c, &p, reference, config(None), 1).unwrap_err().to_string();
+        assert!(e.contains("stroke limits"), "{e}");
+    }
+
+    #[test]
+    fn out_of_stroke_over_pressure_and_a_position_jump_trip() {
+        let trip_with = |frames: &[Sensors]| {
+            let mut n = node(None);
+            let mut tx = E2eSender::new(CanIds::default());
+            let mut out = Vec::new();
+            for (k, s) in frames.iter().enumerate() {
+                n.on_frame(k as u64 * 1000, &message(&mut tx, Message::Sensors(*s)), &mut out);
+            }
+            n.mode()
+        };
+        let at = |x_m, p1_pa| Sensors { x_m, p1_pa, p2_pa: 2e5 };
+        let walk: Vec<Sensors> = (0..100).map(|k| at(0.46 + 0.0005 * k as f64, 1e5)).collect();
+        assert_eq!(trip_with(&walk), Mode::Tripped(TripCause::OutOfStroke));
+        assert_eq!(trip_with(&[at(0.25, 1e5), at(0.25, 1.25e7)]), Mode::Tripped(TripCause::OverPressureP1));
+        let jumps = [at(0.25, 1e5), at(0.35, 1e5), at(0.35, 1e5), at(0.35, 1e5)];
+        assert_eq!(trip_with(&jumps), Mode::Tripped(TripCause::PositionJump));
+        assert_eq!(trip_with(&jumps[..3]), Mode::Armed, "fewer implausible frames are only not used");
+    }
+
+    #[test]
+    fn the_command_is_limited_to_the_pumps_speed_and_slew() {
+        // defect: a hard-coded ±500 rad/s clamp, no slew limit
+        let safety = SafetyConfig { arm_after_frames: 1, slew_max_rad_s2: 2.0e5, ..SafetyConfig::default() };
+        let mut n =
+            node_with(AlgorithmId::Pid, ControllerNodeConfig { arm: true, safety, ..ControllerNodeConfig::default() });
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        // far below the reference: the PID saturates at u_max
+        n.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
+        for k in 1..40u64 {
+            n.on_frame(k * 1000, &sensors(&mut tx, 0.25 - 0.00025 * k as f64), &mut out);
+        }
+        let speeds: Vec<f64> = commands(&out).iter().map(|c| c.speed_rad_s).collect();
+        assert!(speeds.windows(2).all(|w| (w[1] - w[0]).abs() <= 200.0 + 1e-6), "slew 2e5 rad/s² × 1 ms: {speeds:?}");
+        assert!(speeds.iter().all(|s| s.abs() <= 100.0 * std::f64::consts::PI + 1e-9));
+    }
+
+    #[test]
+    fn dt_is_measured_and_control_time_counts_lost_frames() {
+        // defect: dt was the configured period and control time steps × period
         let mut n = node(None);
         let mut tx = E2eSender::new(CanIds::default());
         let mut out = Vec::new();
         n.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
-        out.clear();
-        n.on_timer(2999, &mut out);
-        assert!(commands(&out).is_empty());
+        n.on_frame(2000, &sensors(&mut tx, 0.25), &mut out);
+        assert_eq!(n.last_step().unwrap().dt_s, 2e-3, "measured: 2 ms between frames");
+        let mut l = node_with(AlgorithmId::Pid, ControllerNodeConfig { lockstep: true, ..config(None) });
+        let mut tx = E2eSender::new(CanIds::default());
+        l.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
+        let _lost = sensors(&mut tx, 0.25);
+        l.on_frame(1, &sensors(&mut tx, 0.25), &mut out);
+        assert_eq!(l.last_step().unwrap().dt_s, 2e-3, "lock-step: the period times one plus the frame lost");
+        assert!((l.control_time_s() - 3e-3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn sync_frames_do_not_change_the_watchdog() {
+        // defect: any frame on the Sync identifier switched the watchdog to 250 ms for good
+        let mut n = node(None);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
+        let sync = message(&mut tx, Message::Sync(ehps_protocol::Sync { step: 1 }));
+        n.on_frame(100, &sync, &mut out);
+        n.on_frame(200, &CanFrame::new(0x080, &[]).unwrap(), &mut out); // CANopen SYNC
         n.on_timer(3000, &mut out);
-        let c = commands(&out);
-        assert_eq!((c.len(), c[0].enable, c[0].speed_rad_s), (1, false, 0.0));
-        assert_eq!(n.state(), NodeState::Fault);
-        out.clear();
-        n.on_frame(10_000, &sensors(&mut tx, 0.25), &mut out);
-        assert_eq!(n.state(), NodeState::Running);
-        assert!(commands(&out)[0].enable);
+        assert_eq!(n.mode(), Mode::Tripped(TripCause::SensorsTimeout), "still three periods");
+    }
+
+    #[test]
+    fn a_wrong_sequence_is_not_used_and_repeated_trips() {
+        let mut n = node(None);
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
+        let steps = n.stats().steps;
+        for k in 1..=3u64 {
+            // a stale frame far behind in the counter: replayed
+            let mut stale = E2eSender::new(CanIds::default());
+            for _ in 0..(7 + k) {
+                stale.encode(&Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1e5, p2_pa: 2e5 })).unwrap();
+            }
+            n.on_frame(k * 1000, &sensors(&mut stale, 0.25), &mut out);
+        }
+        assert_eq!(n.stats().steps, steps, "no step on a wrong sequence");
+        assert_eq!(n.stats().frames[FrameClass::WrongSequence.index()], 3);
+        assert_eq!(n.mode(), Mode::Tripped(TripCause::WrongSequence));
     }
 
     #[test]
@@ -424,14 +820,14 @@ mod tests {
         let mut tx = E2eSender::new(CanIds::default());
         let mut out = Vec::new();
         for k in 0..5u64 {
-            n.on_frame(k, &sensors(&mut tx, 0.25), &mut out);
+            n.on_frame(k * 1000, &sensors(&mut tx, 0.25), &mut out);
         }
         assert!(n.finished());
         let c = commands(&out);
         assert_eq!(c.len(), 6);
         assert!(!c[5].enable);
         out.clear();
-        n.on_frame(10, &sensors(&mut tx, 0.25), &mut out);
+        n.on_frame(10_000, &sensors(&mut tx, 0.25), &mut out);
         assert!(out.is_empty(), "a finished node sends nothing more");
     }
 

@@ -126,7 +126,7 @@ impl ReferenceSpec {
     }
 
     /// Lowest and highest position the reference visits.
-    fn bounds(&self) -> (f64, f64) {
+    pub fn span(&self) -> (f64, f64) {
         match self {
             ReferenceSpec::Sine { offset_m, amplitude_m, .. } => {
                 (offset_m - amplitude_m.abs(), offset_m + amplitude_m.abs())
@@ -241,7 +241,7 @@ impl Scenario {
             }
         }
         self.reference.check_loaded()?;
-        let (lo, hi) = self.reference.bounds();
+        let (lo, hi) = self.reference.span();
         if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
             return Err(ControlError::Scenario(format!(
                 "the reference spans [{lo}, {hi}] m, outside the stroke [0, {stroke_m}] m"

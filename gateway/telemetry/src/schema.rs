@@ -16,13 +16,13 @@
 //! deserialisation is the Rust reader's check; schema validation is the Python test's).
 //!
 //! The JSON shape is the one the gateway has always published: units in the field names, `null`
-//! for gains not yet seen, names (not numbers) for algorithm, node, state, fault bits and frame
-//! classes. Closed objects reject unknown fields (`additionalProperties: false`).
+//! for gains not yet seen, names (not numbers) for algorithm, node, state, trip cause, fault bits
+//! and frame classes. Closed objects reject unknown fields (`additionalProperties: false`).
 
 use std::collections::BTreeMap;
 
 use ehps_protocol::spec::fault;
-use ehps_protocol::{AlgorithmId, FrameClass, GainPair, NodeId, NodeState};
+use ehps_protocol::{AlgorithmId, FrameClass, GainPair, NodeId, NodeState, TripCause};
 use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
 use serde::{Deserialize, Serialize};
 
@@ -101,8 +101,8 @@ impl Key {
 pub struct SensorsPayload {
     /// Arrival of the frame at the gateway, Unix time in s.
     pub t_s: f64,
-    /// The frame's E2E alive counter, 0..=14 wrapping (a count, no unit).
-    #[schemars(range(max = 14))]
+    /// The frame's E2E (profile 2) counter, 0..=15 wrapping (a count, no unit).
+    #[schemars(range(max = 15))]
     pub counter: u8,
     /// Piston position in m.
     pub x_m: f64,
@@ -120,8 +120,8 @@ pub struct SensorsPayload {
 pub struct CommandPayload {
     /// Arrival of the frame at the gateway, Unix time in s.
     pub t_s: f64,
-    /// The frame's E2E alive counter, 0..=14 wrapping (a count, no unit).
-    #[schemars(range(max = 14))]
+    /// The frame's E2E (profile 2) counter, 0..=15 wrapping (a count, no unit).
+    #[schemars(range(max = 15))]
     pub counter: u8,
     /// Pump shaft speed command in rad/s; positive extends.
     pub speed_rad_s: f64,
@@ -180,9 +180,13 @@ pub struct StatusPayload {
     /// The sending node, by name (`plant`, `controller`); the key's last chunk.
     #[schemars(schema_with = "node_schema")]
     pub node: NodeId,
-    /// The node's state, by name (`init`, `running`, `safe_stop`, `fault`).
+    /// The node's state, by name (`init`, `running`, `safe_stop`, `fault`, `disabled`, `holding`).
     #[schemars(schema_with = "state_schema")]
     pub state: NodeState,
+    /// Why the node tripped, by name (`none` unless it did; `sensors_timeout`,
+    /// `over_pressure_p1`, …: `ehps_protocol::TripCause`).
+    #[schemars(schema_with = "trip_cause_schema")]
+    pub trip_cause: TripCause,
     /// The fault bits as sent (a bit set, `ehps_protocol::spec::fault`; no unit).
     pub fault_code: u16,
     /// The names of the bits set in `fault_code`, lowest bit first.
@@ -202,8 +206,10 @@ pub struct FramesByClass {
     pub wrong_length: u64,
     /// CRC mismatch (frames).
     pub bad_crc: u64,
-    /// Same counter as the previous frame (frames).
+    /// Same counter as the last accepted frame: no new data (frames).
     pub repeated_counter: u64,
+    /// The counter jumped by more than the receiver's `max_delta_counter`: not used (frames).
+    pub wrong_sequence: u64,
     /// A signal outside its range (frames).
     pub out_of_range: u64,
     /// Identifier not in the protocol (frames).
@@ -218,6 +224,7 @@ impl FramesByClass {
             FrameClass::WrongLength => &mut self.wrong_length,
             FrameClass::BadCrc => &mut self.bad_crc,
             FrameClass::RepeatedCounter => &mut self.repeated_counter,
+            FrameClass::WrongSequence => &mut self.wrong_sequence,
             FrameClass::OutOfRange => &mut self.out_of_range,
             FrameClass::UnknownId => &mut self.unknown_id,
         }
@@ -282,7 +289,7 @@ fn names_schema(names: impl IntoIterator<Item = &'static str>) -> Schema {
 const NODES: [NodeId; 2] = [NodeId::Plant, NodeId::Controller];
 
 /// Every node state, as [`StatusPayload::state`] names them.
-const STATES: [NodeState; 4] = [NodeState::Init, NodeState::Running, NodeState::SafeStop, NodeState::Fault];
+const STATES: [NodeState; 6] = NodeState::ALL;
 
 /// `Gains` or `null`, and required all the same (schemars leaves an `Option` field out of
 /// `required`; the gateway always writes both gains, `null` until the first frame).
@@ -300,6 +307,10 @@ fn node_schema(_: &mut SchemaGenerator) -> Schema {
 
 fn state_schema(_: &mut SchemaGenerator) -> Schema {
     names_schema(STATES.map(NodeState::name))
+}
+
+fn trip_cause_schema(_: &mut SchemaGenerator) -> Schema {
+    names_schema(TripCause::ALL.map(TripCause::name))
 }
 
 fn faults_schema(_: &mut SchemaGenerator) -> Schema {
@@ -405,7 +416,12 @@ mod tests {
             NodeId::Plant | NodeId::Controller => (),
         };
         let _ = |s: NodeState| match s {
-            NodeState::Init | NodeState::Running | NodeState::SafeStop | NodeState::Fault => (),
+            NodeState::Init
+            | NodeState::Running
+            | NodeState::SafeStop
+            | NodeState::Fault
+            | NodeState::Disabled
+            | NodeState::Holding => (),
         };
         for n in NODES {
             assert_eq!(serde_json::to_value(n).ok(), Some(serde_json::json!(n.name())));
@@ -415,6 +431,9 @@ mod tests {
         }
         for a in AlgorithmId::ALL {
             assert_eq!(serde_json::to_value(a).ok(), Some(serde_json::json!(a.name())));
+        }
+        for c in TripCause::ALL {
+            assert_eq!(serde_json::to_value(c).ok(), Some(serde_json::json!(c.name())));
         }
         let classes = serde_json::to_value(FramesByClass::default()).unwrap_or_default();
         let fields: Vec<&str> = classes.as_object().map(|o| o.keys().map(String::as_str).collect()).unwrap_or_default();
@@ -438,6 +457,7 @@ mod tests {
             t_s: 1.0,
             node: NodeId::Plant,
             state: NodeState::Running,
+            trip_cause: TripCause::None,
             fault_code: 0,
             faults: vec![],
         });

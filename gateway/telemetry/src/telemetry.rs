@@ -5,7 +5,8 @@
 //! What it does not do: serialise or publish (the payloads stay typed until [`crate::gateway`]
 //! puts them on the wire), read clocks (the caller passes both times) or send anything on the bus.
 //! Gains frames update the gains that the next `controller` sample carries and are not published
-//! on their own; a `Sync` frame has no key of its own and is published only as `raw` text.
+//! on their own; `Sync` and `RigCommand` frames have no key of their own and are published only as
+//! `raw` text.
 
 use std::collections::BTreeMap;
 
@@ -23,9 +24,8 @@ fn decimated(key: Key) -> bool {
     !matches!(key, Key::StatusPlant | Key::StatusController | Key::Bus)
 }
 
-/// The alive counter of an E2E-protected frame (`Sensors`, `PumpCommand`), read with the
-/// protocol's own `Counter` signal. Only for frames the receiver accepted: their counter is in
-/// range.
+/// The counter of an E2E-protected frame (`Sensors`, `PumpCommand`), read with the protocol's
+/// own `Counter` signal. Only for frames the receiver accepted.
 fn alive_counter(frame: &CanFrame) -> u8 {
     spec::COUNTER.read_raw(frame.padded()) as u8
 }
@@ -158,11 +158,13 @@ impl Telemetry {
                 t_s,
                 node: s.node,
                 state: s.state,
+                trip_cause: s.trip_cause,
                 fault_code: s.fault_code,
                 faults: fault::names(s.fault_code).map(String::from).collect(),
             }),
-            // the lock-step marker has no key of its own: its raw line above is all of it
-            Message::Sync(_) => return,
+            // the lock-step marker and the operator's commands have no key of their own: their raw
+            // lines above are all of them
+            Message::Sync(_) | Message::RigCommand(_) => return,
         };
         let sample = Sample::new(payload);
         if self.admit(sample.key, now_us) {
@@ -202,7 +204,9 @@ impl Telemetry {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use ehps_protocol::{E2eSender, NodeId, NodeState, PumpCommand, Sensors, Status};
+    use ehps_protocol::{
+        E2eSender, NodeId, NodeState, PumpCommand, RigCommand, RigCommandKind, Sensors, Status, TripCause,
+    };
 
     fn telemetry(max_rate_hz: Option<f64>) -> Telemetry {
         Telemetry::new(TelemetryConfig { ids: CanIds::default(), bitrate: 1e6, max_rate_hz, interface: "vcan0".into() })
@@ -227,23 +231,38 @@ mod tests {
         assert_eq!((v["x_m"].as_f64(), v["p1_pa"].as_f64(), v["counter"].as_u64()), (Some(0.25), Some(1e5), Some(0)));
         out.clear();
         let s = tx
-            .encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Fault, fault_code: 0x11 }))
+            .encode(&Message::Status(Status {
+                node: NodeId::Controller,
+                state: NodeState::Fault,
+                fault_code: 0x11,
+                trip_cause: TripCause::OverPressureP2,
+            }))
             .unwrap_or_else(|e| panic!("{e}"));
         t.on_frame(10, 1.0, &s, &mut out);
         assert_eq!(out[1].key, Key::StatusController);
         let Payload::Status(s) = &out[1].payload else { panic!("{:?}", out[1]) };
         assert_eq!(s.faults, ["sensors_timeout", "invalid_frames"]);
-        assert_eq!(s.state, NodeState::Fault);
+        assert_eq!((s.state, s.trip_cause), (NodeState::Fault, TripCause::OverPressureP2));
         let v: serde_json::Value = serde_json::from_str(&out[1].payload.to_text()).unwrap_or_default();
         assert_eq!(v["faults"], serde_json::json!(["sensors_timeout", "invalid_frames"]));
-        assert_eq!(v["state"], "fault");
+        assert_eq!(
+            (&v["state"], &v["trip_cause"]),
+            (&serde_json::json!("fault"), &serde_json::json!("over_pressure_p2"))
+        );
+        // the operator's command: raw only
+        out.clear();
+        let r = tx
+            .encode(&Message::RigCommand(RigCommand { command: RigCommandKind::Arm }))
+            .unwrap_or_else(|e| panic!("{e}"));
+        t.on_frame(20, 2.0, &r, &mut out);
+        assert_eq!(out.iter().map(|s| s.key).collect::<Vec<_>>(), [Key::Raw]);
     }
 
-    /// The counter the samples carry is the one on the wire, wrapping 14 to 0.
+    /// The counter the samples carry is the one on the wire, wrapping 15 to 0.
     #[test]
     fn the_counter_follows_the_wire() {
         for kind in [ehps_protocol::MessageKind::Sensors, ehps_protocol::MessageKind::PumpCommand] {
-            assert!(kind.spec().e2e_data_id.is_some() && kind.spec().signal(spec::COUNTER.name).is_some());
+            assert!(kind.spec().e2e_data_id_list.is_some() && kind.spec().signal(spec::COUNTER.name).is_some());
         }
         let mut t = telemetry(None);
         let mut tx = E2eSender::new(CanIds::default());
@@ -262,6 +281,7 @@ mod tests {
             })
             .collect();
         let wire: Vec<u8> = (0..20u8).map(|k| k % (ehps_protocol::e2e::COUNTER_MAX + 1)).collect();
+        assert_eq!(wire[15..], [15, 0, 1, 2, 3]);
         assert_eq!(counters, wire);
     }
 
@@ -281,7 +301,12 @@ mod tests {
         out.clear();
         for k in 0..10u64 {
             let s = tx
-                .encode(&Message::Status(Status { node: NodeId::Plant, state: NodeState::Running, fault_code: 0 }))
+                .encode(&Message::Status(Status {
+                    node: NodeId::Plant,
+                    state: NodeState::Running,
+                    fault_code: 0,
+                    trip_cause: TripCause::None,
+                }))
                 .unwrap_or_else(|e| panic!("{e}"));
             t.on_frame(1_000_000 + k, 0.0, &s, &mut out);
         }
@@ -309,5 +334,17 @@ mod tests {
         assert!((b.bus_load - 0.135).abs() < 0.001, "{b:?}");
         assert_eq!(b.frames_by_class.bad_crc, 1);
         assert_eq!(b.queue_drops, 7);
+        // a stale frame (counter 3 after 999 % 16 = 7: a jump of 12) is a wrong sequence
+        let mut stale = E2eSender::new(CanIds::default());
+        let mut f = None;
+        for _ in 0..4 {
+            f = Some(stale.encode(&Message::Sensors(Sensors { x_m: 0.1, p1_pa: 1e5, p2_pa: 1e5 })));
+        }
+        let f = f.and_then(Result::ok).unwrap_or_else(|| panic!("encodes"));
+        t.on_frame(1_500_000, 0.0, &f, &mut out);
+        out.clear();
+        t.statistics(2_500_000, 0.0, 7, &mut out);
+        let Some(Payload::Bus(b)) = out.first().map(|s| &s.payload) else { panic!("{out:?}") };
+        assert_eq!((b.frames_by_class.wrong_sequence, b.frames_by_class.ok), (1, 1000));
     }
 }

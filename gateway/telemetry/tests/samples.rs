@@ -18,8 +18,9 @@ fn payload_text(sample: &Sample) -> String {
 }
 
 /// Every kind of sample: each message, a frame lost before one (the counter jumps), a repeated
-/// counter, a bad CRC, an unknown identifier, a `Sync` (raw only), gains before and after the
-/// diagnostics, both status nodes with and without faults, and one bus statistics window.
+/// counter, a stale frame (wrong sequence), a bad CRC, an unknown identifier, a `Sync` and a
+/// `RigCommand` (raw only), gains before and after the diagnostics, both status nodes with and
+/// without faults and trip causes, the new states, and one bus statistics window.
 fn scripted() -> Vec<Sample> {
     let ids = CanIds::default();
     let mut t = Telemetry::new(TelemetryConfig {
@@ -50,17 +51,15 @@ fn scripted() -> Vec<Sample> {
     frames.push(after_loss); // repeated counter: raw only
     frames.push(tx.encode(&Message::PumpCommand(PumpCommand { speed_rad_s: 0.0, enable: false })).unwrap());
     frames.push(tx.encode(&Message::Sync(Sync { step: 123_456 })).unwrap()); // raw only
-    frames.push(
-        tx.encode(&Message::Status(Status { node: NodeId::Plant, state: NodeState::SafeStop, fault_code: 2 })).unwrap(),
-    );
-    frames.push(
-        tx.encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Fault, fault_code: 0x1D }))
-            .unwrap(),
-    );
-    frames.push(
-        tx.encode(&Message::Status(Status { node: NodeId::Controller, state: NodeState::Running, fault_code: 0 }))
-            .unwrap(),
-    );
+    let status = |node, state, fault_code, trip_cause| Message::Status(Status { node, state, fault_code, trip_cause });
+    frames.push(tx.encode(&status(NodeId::Plant, NodeState::SafeStop, 2, TripCause::CommandTimeout)).unwrap());
+    frames.push(tx.encode(&status(NodeId::Controller, NodeState::Fault, 0x1D, TripCause::OverPressureP1)).unwrap());
+    frames.push(tx.encode(&status(NodeId::Controller, NodeState::Running, 0, TripCause::None)).unwrap());
+    frames.push(tx.encode(&status(NodeId::Controller, NodeState::Disabled, 0, TripCause::None)).unwrap());
+    frames.push(tx.encode(&status(NodeId::Plant, NodeState::Holding, 0, TripCause::None)).unwrap());
+    frames.push(tx.encode(&Message::RigCommand(RigCommand { command: RigCommandKind::Arm })).unwrap()); // raw only
+                                                                                                        // a stale Sensors frame: counter 0 after 2, a jump of 14, wrong sequence (raw only)
+    frames.push(frames[0]);
     frames.push(CanFrame::new(0x101, &[0xFF; 8]).unwrap()); // bad CRC
     frames.push(CanFrame::new(0x7FF, &[1, 2, 3]).unwrap()); // unknown identifier
     let mut out = Vec::new();

@@ -72,8 +72,18 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
             error_m: -0.0012,
             sliding_surface_m_s: 0.01,
         }),
-        Message::Status(Status { node: NodeId::Plant, state: NodeState::SafeStop, fault_code: 2 }),
-        Message::Status(Status { node: NodeId::Controller, state: NodeState::Running, fault_code: 0 }),
+        Message::Status(Status {
+            node: NodeId::Plant,
+            state: NodeState::SafeStop,
+            fault_code: 2,
+            trip_cause: TripCause::CommandTimeout,
+        }),
+        Message::Status(Status {
+            node: NodeId::Controller,
+            state: NodeState::Running,
+            fault_code: 0,
+            trip_cause: TripCause::None,
+        }),
     ];
     for m in &messages {
         script.send(&tx.encode(m).unwrap()).await.unwrap();
@@ -110,6 +120,7 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
     assert_eq!(d.inner_gains.map(|g| g.k), Some(75.0));
     let Payload::Status(p) = one(Key::StatusPlant) else { unreachable!() };
     assert_eq!((p.node, p.state, p.faults), (NodeId::Plant, NodeState::SafeStop, vec!["command_timeout".to_string()]));
+    assert_eq!(p.trip_cause, TripCause::CommandTimeout);
     let Payload::Status(c) = one(Key::StatusController) else { unreachable!() };
     assert_eq!((c.node, c.state), (NodeId::Controller, NodeState::Running));
     assert_eq!(seen[&Key::Raw].len(), 8, "every frame as candump text, the bad one too");
@@ -166,8 +177,12 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
         );
         let mut plant =
             PlantNode::new(plant, PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() }).unwrap();
-        let node_config =
-            ControllerNodeConfig { duration_s: Some(3.0), watchdog_periods: 100, ..ControllerNodeConfig::default() };
+        let node_config = ControllerNodeConfig {
+            duration_s: Some(3.0),
+            watchdog_periods: 100,
+            arm: true,
+            ..ControllerNodeConfig::default()
+        };
         let mut ctrl = ControllerNode::new(
             AlgorithmId::Pid,
             &ehps_algorithms::ControllerConfig::default(),
@@ -210,7 +225,9 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
         assert!(counters.frames.load(Ordering::Relaxed) > 100, "cycle {cycle} saw the bus");
     }
     let (ctrl, plant) = loop_thread.join().unwrap();
-    assert_eq!(ctrl.steps, 3000);
-    assert_eq!(ctrl.timeouts, 0, "no Sensors frame was late by 100 periods");
+    // 3 s of control time (measured): one step per Sensors frame since arming, less the periods
+    // this machine's stalls made the plant skip (its overruns)
+    assert!((2700..=3000).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
+    assert_eq!((ctrl.timeouts, ctrl.trips), (0, 0), "no Sensors frame was late by 100 periods");
     assert_eq!(plant.safe_stops, 0, "no command was late by 100 periods");
 }

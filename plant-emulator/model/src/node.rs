@@ -12,13 +12,18 @@
 //! command put the node in safe stop: the pump speed ramps to zero over `ramp_time_s` while the
 //! model keeps running in real time. A valid command resumes.
 //!
+//! Its side of the safety supervisor, as a pump driver's: the commanded speed is clamped to
+//! `[safety] speed_max_rad_s`; a chamber pressure above `[safety] p_max_pa` faults the node
+//! (`Status_Plant` fault with the trip cause, the pump ramps to zero as in the safe stop), latched
+//! until a `RigCommand` reset, after which a valid command resumes.
+//!
 //! Events ([`Node::poll_event`]): every period integrated ([`PlantPeriod`]), every state change,
 //! bus trouble and every invalid `PumpCommand` frame by class.
 
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
-    CanFrame, CanIds, E2eReceiver, E2eSender, EventQueue, FrameClass, Message, Node, NodeEvent, NodeId, NodeState,
-    PumpCommand, StatusReporter, Sync,
+    CanFrame, CanIds, E2eConfig, E2eReceiver, E2eSender, EventQueue, FrameClass, Message, MessageKind, Node, NodeEvent,
+    NodeId, NodeState, PumpCommand, RigCommandKind, RigCommandReceiver, StatusReporter, Sync, TripCause,
 };
 use serde::{Deserialize, Serialize};
 
@@ -42,8 +47,28 @@ pub struct PlantNodeConfig {
     pub status_period_s: f64,
     /// The sensor model.
     pub sensors: SensorConfig,
+    /// The pump driver's limits.
+    pub safety: PlantSafetyConfig,
+    /// The E2E receiver (largest counter jump still taken as lost frames).
+    pub e2e: E2eConfig,
     /// CAN identifiers.
     pub ids: CanIds,
+}
+
+/// The pump driver's limits, the `[safety]` table of the plant's node configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlantSafetyConfig {
+    /// Largest pump speed applied, rad/s (the model's K_dr · u_max = 100π).
+    pub speed_max_rad_s: f64,
+    /// A chamber pressure above this faults the node (latched until reset), Pa (absolute).
+    pub p_max_pa: f64,
+}
+
+impl Default for PlantSafetyConfig {
+    fn default() -> Self {
+        Self { speed_max_rad_s: 100.0 * std::f64::consts::PI, p_max_pa: 1.5e7 }
+    }
 }
 
 impl Default for PlantNodeConfig {
@@ -56,6 +81,8 @@ impl Default for PlantNodeConfig {
             ramp_time_s: 0.05,
             status_period_s: 0.1,
             sensors: SensorConfig::default(),
+            safety: PlantSafetyConfig::default(),
+            e2e: E2eConfig::default(),
             ids: CanIds::default(),
         }
     }
@@ -105,6 +132,7 @@ pub struct PlantNode {
     commanded_rad_s: f64,
     status: StatusReporter,
     events: EventQueue<PlantPeriod>,
+    rig_rx: RigCommandReceiver,
     last_command_us: Option<u64>,
     unanswered: u32,
     next_period_us: u64,
@@ -123,6 +151,8 @@ impl PlantNode {
             ("lockstep_timeout_s", config.lockstep_timeout_s),
             ("ramp_time_s", config.ramp_time_s),
             ("status_period_s", config.status_period_s),
+            ("safety.speed_max_rad_s", config.safety.speed_max_rad_s),
+            ("safety.p_max_pa", config.safety.p_max_pa),
         ] {
             if !(value.is_finite() && value > 0.0) {
                 return Err(PlantError::InvalidParameter { name, value, rule: "must be > 0" });
@@ -132,10 +162,11 @@ impl PlantNode {
             return Err(PlantError::InvalidParameter { name: "watchdog_periods", value: 0.0, rule: "must be >= 1" });
         }
         config.ids.validate().map_err(|e| PlantError::Config(e.to_string()))?;
+        config.e2e.validate().map_err(|e| PlantError::Config(e.to_string()))?;
         Ok(Self {
             sensors: SensorModel::new(config.sensors.clone())?,
             tx: E2eSender::new(config.ids.clone()),
-            rx: E2eReceiver::new(config.ids.clone()),
+            rx: E2eReceiver::with_config(config.ids.clone(), config.e2e.clone()),
             period_us: (1.0e6 / config.rate_hz).round() as u64,
             steps_per_period,
             plant,
@@ -143,6 +174,7 @@ impl PlantNode {
             commanded_rad_s: 0.0,
             status: StatusReporter::new(NodeId::Plant, fault::INVALID_FRAMES | fault::OVERRUN),
             events: EventQueue::new(EVENT_CAPACITY),
+            rig_rx: RigCommandReceiver::default(),
             last_command_us: None,
             unanswered: 0,
             next_period_us: 0,
@@ -191,7 +223,7 @@ impl PlantNode {
     /// the measurement.
     fn advance(&mut self, out: &mut Vec<CanFrame>) {
         let period_s = self.steps_per_period as f64 * DEFAULT_STEP_S;
-        if self.state() == NodeState::SafeStop {
+        if matches!(self.state(), NodeState::SafeStop | NodeState::Fault) {
             let k_dr = self.plant.model().params.k_dr_rad_s_per_v;
             let max_step = self.plant.model().params.u_max_v * k_dr * period_s / self.config.ramp_time_s;
             self.speed_rad_s -= self.speed_rad_s.clamp(-max_step, max_step);
@@ -204,6 +236,7 @@ impl PlantNode {
             self.plant.step(u_v, f_ext, DEFAULT_STEP_S);
         }
         self.stats.periods += 1;
+        self.check_pressures();
         let period = PlantPeriod { t_s: self.plant.time_s(), state: self.plant.state(), speed_rad_s: self.speed_rad_s };
         self.events.push(NodeEvent::Step(period));
         self.send_sensors(out);
@@ -240,8 +273,42 @@ impl PlantNode {
         changed
     }
 
+    /// A `RigCommand` (see [`RigCommandReceiver`]): a reset clears a fault into the safe stop, and
+    /// the next valid command resumes.
+    fn on_rig_frame(&mut self, frame: &CanFrame) {
+        match self.rig_rx.take(frame, &self.config.ids) {
+            Ok(Some(RigCommandKind::Reset)) if self.state() == NodeState::Fault => {
+                self.status.set_trip_cause(TripCause::None);
+                self.set_state(NodeState::SafeStop);
+            }
+            Ok(_) => {}
+            Err(e) => {
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(FrameClass::of(&Err(e))));
+            }
+        }
+    }
+
+    /// The pump driver's over-pressure fault: latched until a reset.
+    fn check_pressures(&mut self) {
+        let state = self.plant.state();
+        let p_max = self.config.safety.p_max_pa;
+        let cause = if state.p1_pa > p_max {
+            TripCause::OverPressureP1
+        } else if state.p2_pa > p_max {
+            TripCause::OverPressureP2
+        } else {
+            return;
+        };
+        if self.state() != NodeState::Fault {
+            self.status.set_trip_cause(cause);
+            self.set_state(NodeState::Fault);
+        }
+    }
+
     fn enter_safe_stop(&mut self) {
-        if self.set_state(NodeState::SafeStop) {
+        // a fault stays latched: it stops the pump already
+        if self.state() != NodeState::Fault && self.set_state(NodeState::SafeStop) {
             self.status.raise(fault::COMMAND_TIMEOUT);
             self.stats.safe_stops += 1;
         }
@@ -265,9 +332,13 @@ impl Node for PlantNode {
     type Step = PlantPeriod;
 
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
-        // Only commands are for the plant; other frames on the bus (its own, diagnostics,
-        // the controller's status) are someone else's.
-        if self.config.ids.kind_of(frame.id()).is_some_and(|k| k != ehps_protocol::MessageKind::PumpCommand) {
+        // Commands (and the operator's `RigCommand`) are for the plant; other frames on the bus
+        // (its own, diagnostics, the controller's status) are someone else's.
+        let kind = self.config.ids.kind_of(frame.id());
+        if kind == Some(MessageKind::RigCommand) {
+            return self.on_rig_frame(frame);
+        }
+        if kind.is_some_and(|k| k != MessageKind::PumpCommand) {
             return;
         }
         let result = self.rx.check(frame);
@@ -285,7 +356,8 @@ impl Node for PlantNode {
             }
         };
         let PumpCommand { speed_rad_s, enable } = command;
-        self.commanded_rad_s = if enable { speed_rad_s } else { 0.0 };
+        let max = self.config.safety.speed_max_rad_s;
+        self.commanded_rad_s = if enable { speed_rad_s.clamp(-max, max) } else { 0.0 };
         self.stats.commands += 1;
         self.last_command_us = Some(now_us);
         self.unanswered = 0;
@@ -481,6 +553,39 @@ mod tests {
         assert_eq!(n.state(), NodeState::SafeStop);
         n.on_timer(t0 + 150_000, &mut out);
         assert_eq!(n.speed_rad_s(), 0.0);
+    }
+
+    #[test]
+    fn over_pressure_faults_latched_until_a_reset_and_the_speed_is_clamped() {
+        let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+        let safety = PlantSafetyConfig { p_max_pa: 8.0e6, ..PlantSafetyConfig::default() };
+        let mut n =
+            PlantNode::new(plant, PlantNodeConfig { lockstep: true, safety, ..PlantNodeConfig::default() }).unwrap();
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        n.on_frame(10, &command(&mut tx, 450.0), &mut out);
+        assert_eq!(n.speed_rad_s(), 100.0 * std::f64::consts::PI, "clamped to the pump's 100π");
+        // full speed against the end stop builds pressure past 80 bar
+        for k in 0..3000u64 {
+            n.on_frame(20 + k, &command(&mut tx, 450.0), &mut out);
+        }
+        assert_eq!(n.state(), NodeState::Fault);
+        assert!(n.speed_rad_s().abs() < 1e-9, "a fault stops the pump");
+        // the cause goes away: stopped, the pressure leaks down over seconds
+        for k in 0..20_000u64 {
+            n.on_frame(5000 + k, &command(&mut tx, 0.0), &mut out);
+            out.clear();
+        }
+        let s = n.plant().state();
+        assert!(s.p1_pa < 8.0e6 && s.p2_pa < 8.0e6, "{s:?}");
+        assert_eq!(n.state(), NodeState::Fault, "latched: valid commands do not clear it");
+        let reset =
+            tx.encode(&Message::RigCommand(ehps_protocol::RigCommand { command: RigCommandKind::Reset })).unwrap();
+        n.on_frame(30_001, &reset, &mut out);
+        assert_eq!(n.state(), NodeState::SafeStop);
+        n.on_frame(30_002, &command(&mut tx, 0.0), &mut out);
+        assert_eq!(n.state(), NodeState::Running, "a valid command resumes after the reset");
     }
 
     #[test]

@@ -30,15 +30,25 @@ pub struct RunArgs {
     /// End after this much control time, s (virtual time in lock-step).
     #[arg(long)]
     duration: Option<f64>,
-    /// Node settings (TOML: rate_hz, watchdog_periods, status_period_s, diag_period_s, [ids]).
+    /// Node settings (TOML: rate_hz, watchdog_periods, lockstep, arm, status_period_s,
+    /// diag_period_s, [safety], [e2e], [ids]; config/controller-node.toml lists every key).
     #[arg(long, value_name = "NODE.toml")]
     node_config: Option<PathBuf>,
+    /// Arm at start, once `[safety] arm_after_frames` valid, plausible Sensors frames have come
+    /// from a running plant (otherwise only a RigCommand arm arms).
+    #[arg(long)]
+    arm: bool,
+    /// The plant runs in lock-step (`plant-emulator run --lockstep`): one period per command.
+    #[arg(long)]
+    lockstep: bool,
 }
 
 /// `controller run`.
 pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("controller run")?;
     let scenario = load_scenario(args.scenario.as_deref())?;
+    let nominal = PlantParams::default();
+    scenario.validate(nominal.l_m).map_err(usage)?;
     let controllers = load_gains(args.gains.as_deref())?;
     let mut config: ControllerNodeConfig =
         load_or_default(args.node_config.as_deref(), "node configuration", toml::from_str)?;
@@ -48,16 +58,18 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if args.duration.is_some() {
         config.duration_s = args.duration;
     }
-    let mut node = ControllerNode::new(
-        algorithm,
-        &controllers,
-        &PlantParams::default(),
-        scenario.reference,
-        config.clone(),
-        scenario.seed,
-    )
-    .map_err(usage)?;
-    tracing::info!(algorithm = algorithm.name(), rate_hz = config.rate_hz, "controller");
+    config.arm |= args.arm;
+    config.lockstep |= args.lockstep;
+    let mut node =
+        ControllerNode::new(algorithm, &controllers, &nominal, scenario.reference, config.clone(), scenario.seed)
+            .map_err(usage)?;
+    tracing::info!(
+        algorithm = algorithm.name(),
+        rate_hz = config.rate_hz,
+        lockstep = config.lockstep,
+        arm = config.arm,
+        "controller (disabled until armed)"
+    );
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();
     let q = |p| report.reaction.quantile_us(p).unwrap_or(f64::NAN);
@@ -65,6 +77,14 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         steps = s.steps,
         control_time_s = node.control_time_s(),
         timeouts = s.timeouts,
+        arms = s.arms,
+        trips = s.trips,
+        implausible = s.implausible,
+        mode = ?node.mode(),
+        extended_frames = report.foreign.extended,
+        remote_frames = report.foreign.remote,
+        error_frames = report.foreign.error_frames,
+        reopens = report.foreign.reopens,
         sent = report.sent,
         bus_errors = report.bus_errors,
         reaction_p50_us = q(0.5),

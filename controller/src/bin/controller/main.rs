@@ -1,9 +1,10 @@
 //! `controller`: the paper's controllers as a program. `simulate` runs the offline closed-loop
 //! study against the plant model (no bus) and writes metrics, per-step CSVs and the paper's
 //! Figs. 4 and 5; `run` puts the controller on a CAN bus; `replay` feeds a candump log through
-//! the decoder.
+//! the decoder; `command` sends the operator's `RigCommand` (arm, disarm, reset).
 
 mod bus;
+mod command;
 mod simulate;
 
 use std::process::ExitCode;
@@ -28,6 +29,8 @@ enum Command {
     Run(bus::RunArgs),
     /// Feed a candump log through the E2E checker and decoder; counts frames by class.
     Replay(bus::ReplayArgs),
+    /// Send the operator's RigCommand (arm, disarm, reset) on a CAN bus.
+    Command(command::CommandArgs),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +40,7 @@ fn main() -> ExitCode {
         Command::Simulate(args) => simulate::run(&cli.common, args),
         Command::Run(args) => bus::run(args),
         Command::Replay(args) => bus::replay(args),
+        Command::Command(args) => command::run(args),
     };
     ehps_cli::exit_with(result)
 }
