@@ -164,6 +164,9 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
         endpoints,
     };
     let s = ehps_rig::run(common, options)?;
+    if let Some(cause) = s.trip {
+        eprintln!("demo: the controller tripped ({cause}) and the run ended there; see metrics.json");
+    }
     let m = &s.metrics;
     println!("algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  RMS u [V]     steps  reaction p50/p99 [µs]  published  drops");
     println!(

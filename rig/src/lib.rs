@@ -23,7 +23,7 @@ use ehps_cli::{usage, CommonArgs};
 use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
 use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
 use ehps_plant_model::{Model, Plant, PlantParams};
-use ehps_protocol::{AlgorithmId, NodeEvent};
+use ehps_protocol::{AlgorithmId, NodeEvent, NodeState};
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 pub mod soak;
@@ -74,6 +74,8 @@ pub struct DemoSummary {
     pub bus_trouble_events: u64,
     /// Stopped by a signal before the duration.
     pub interrupted: bool,
+    /// The controller's trip, if it tripped (the run ends then).
+    pub trip: Option<&'static str>,
 }
 
 impl DemoSummary {
@@ -91,6 +93,7 @@ impl DemoSummary {
             "controller_invalid_frames": self.controller_invalid_frames,
             "bus_trouble_events": self.bus_trouble_events,
             "interrupted": self.interrupted,
+            "trip": self.trip,
         })
     }
 }
@@ -133,9 +136,15 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let mut plant =
         PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), PlantNodeConfig::default())
             .map_err(usage)?;
-    // armed at start, as `controller run --arm`: nothing moves before the plant runs
-    let node_config =
-        ControllerNodeConfig { duration_s: Some(duration_s), arm: true, ..ControllerNodeConfig::default() };
+    // Armed at start, as `controller run --arm`: nothing moves before the plant runs. The
+    // watchdog waits 100 periods rather than 3: the demo runs on desktops and virtual machines,
+    // which stall for tens of ms now and then, and a trip latches (the run then ends, below).
+    let node_config = ControllerNodeConfig {
+        duration_s: Some(duration_s),
+        arm: true,
+        watchdog_periods: 100,
+        ..ControllerNodeConfig::default()
+    };
     let period_s = 1.0 / node_config.rate_hz;
     let mut controller = ControllerNode::new(
         algorithm,
@@ -187,6 +196,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     };
 
     let steps = (duration_s / period_s).round() as usize + 1;
+    let tripped = tokio::sync::Notify::new();
     let progress = Mutex::new(Progress::default());
     let points = Mutex::new(Decimator::new(steps, 4000));
     let on_controller_event = |event: NodeEvent<ControlStep>| {
@@ -201,6 +211,10 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
             }
             NodeEvent::InvalidFrame(_) => p.invalid_frames += 1,
             NodeEvent::BusTrouble { recovered: false } => p.bus_trouble += 1,
+            NodeEvent::StateChanged { to: NodeState::Fault, .. } => {
+                // a trip latches: nothing more will move, so the demo ends and says why
+                tripped.notify_one();
+            }
             NodeEvent::BusTrouble { recovered: true } | NodeEvent::StateChanged { .. } => {}
         }
     };
@@ -215,9 +229,12 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let (controller_report, plant_report) = runtime.block_on(async {
         let signal = {
             let interrupted = interrupted.clone();
+            let tripped = &tripped;
             async move {
-                ehps_cli::bus::shutdown_signal().await;
-                interrupted.store(true, Ordering::Relaxed);
+                tokio::select! {
+                    () = ehps_cli::bus::shutdown_signal() => interrupted.store(true, Ordering::Relaxed),
+                    () = tripped.notified() => {}
+                }
             }
         };
         let nodes = ehps_bus::run_pair(
@@ -275,6 +292,10 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         controller_invalid_frames: progress.invalid_frames,
         bus_trouble_events: progress.bus_trouble,
         interrupted: interrupted.load(Ordering::Relaxed),
+        trip: match controller.mode() {
+            ehps_algorithms::safety::Mode::Tripped(cause) => Some(cause.name()),
+            _ => None,
+        },
     };
     let json_path = out.join("metrics.json");
     std::fs::write(&json_path, serde_json::to_string_pretty(&summary.to_json())? + "\n")

@@ -199,6 +199,7 @@ impl ControllerNode {
         config.ids.validate().map_err(|e| ControlError::Config(e.to_string()))?;
         config.e2e.validate().map_err(|e| ControlError::Config(e.to_string()))?;
         reference.check_loaded()?;
+        config.safety.validate()?;
         let (lo, hi) = reference.span();
         config.safety.check_reference_span(lo, hi)?;
         let recipe = AlgorithmRecipe { algorithm, controllers: controllers.clone(), nominal: nominal.clone(), seed };
@@ -302,6 +303,14 @@ impl ControllerNode {
         }
     }
 
+    /// A frame not used: the last command stands for this period (it encoded before, so it
+    /// encodes again).
+    fn repeat_held(&mut self, out: &mut Vec<CanFrame>) {
+        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
+            out.push(frame);
+        }
+    }
+
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
         let status = self.status.status();
         self.push(Message::Status(status), out);
@@ -362,12 +371,7 @@ impl ControllerNode {
                 let dt_us = if verdict == Verdict::ArmedNow { self.period_us } else { dt_us };
                 self.control_step(now_us, sensors, dt_us, out);
             }
-            (Verdict::Discard, Mode::Armed) => {
-                // not used: the last command stands for this period
-                if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
-                    out.push(frame);
-                }
-            }
+            (Verdict::Discard, Mode::Armed) => self.repeat_held(out),
             _ => self.zero_command(out),
         }
         if !matches!(verdict, Verdict::Step | Verdict::ArmedNow | Verdict::Discard) {
@@ -473,10 +477,7 @@ impl Node for ControllerNode {
                 if matches!(kind, Some(MessageKind::Sensors)) && matches!(e, ProtocolError::WrongSequence { .. }) {
                     self.supervisor.on_wrong_sequence();
                     if self.supervisor.mode() == Mode::Armed {
-                        // not used: the last command stands for this period
-                        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
-                            out.push(frame);
-                        }
+                        self.repeat_held(out);
                     } else {
                         self.zero_command(out);
                     }

@@ -1,0 +1,30 @@
+//! The bounded soak as CI runs it: a short `gateway soak` reports every figure the README's long
+//! run gives, measured (the figures themselves depend on the machine: they are reported, and only
+//! what must hold anywhere is asserted).
+#![allow(clippy::unwrap_used)]
+
+use ehps_integration_tests::run;
+
+#[test]
+fn a_short_soak_reports_periods_sequence_errors_trips_and_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("soak");
+    let o = run("gateway", &["soak", "--minutes", "0.15", "--rate", "1000", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("soak.json")).unwrap()).unwrap();
+    eprintln!("{report:#}");
+    let n = |k: &str| report[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {report}"));
+    assert!((8.5..12.0).contains(&n("wall_s")), "9 s of wall time");
+    assert!(n("periods") > 0.8 * n("periods_expected"), "the loop ran at its rate");
+    assert_eq!(n("missed_periods"), n("periods_expected") - n("periods"));
+    assert!(n("steps") > 0.0 && n("steps") <= n("periods"));
+    for k in ["controller_timeouts", "controller_trips", "plant_overruns", "reaction_p50_us", "reaction_p99_us"] {
+        n(k);
+    }
+    assert!(n("rss_after_warmup_kib") > 0.0 && n("rss_end_kib") > 0.0 && n("rss_max_kib") >= n("rss_end_kib"));
+    let classes = report["sensors_by_class"].as_object().unwrap();
+    for k in ["ok", "lost_frames", "wrong_sequence", "repeated_counter", "bad_crc"] {
+        assert!(classes.contains_key(k), "{k}");
+    }
+}
