@@ -29,6 +29,9 @@ fn report(what: &str, h: &LatencyHistogram) {
     );
 }
 
+/// Periods answered while the controller arms, not measured.
+const ARMING_PERIODS: u64 = 20;
+
 async fn probe(mut plant: impl Transport, mut controller: impl Transport + Send + 'static, periods: u64, label: &str) {
     // armed at start; a watchdog of a second, since this machine stalls for tens of ms now and
     // then and a trip latches (the probe waits for enabled commands)
@@ -73,9 +76,12 @@ async fn probe(mut plant: impl Transport, mut controller: impl Transport + Send 
                 .unwrap_or_else(|e| panic!("{e}"));
             let sent = tokio::time::Instant::now();
             plant.send(&frame).await.unwrap_or_else(|e| panic!("{e}"));
+            // the controller arms after ten good frames (they are answered with zero commands)
+            let arming = k < ARMING_PERIODS;
             loop {
                 match plant.recv().await {
-                    // the answer: an enabled command (a zero one is the watchdog's, after a stall)
+                    Ok(f) if arming && f.id() == ids.pump_command => break,
+                    // the answer: an enabled command
                     Ok(f) if f.id() == ids.pump_command && f.data().get(1).is_some_and(|b| b & 0x10 != 0) => {
                         round_trip.record(sent.elapsed().as_nanos() as u64);
                         break;

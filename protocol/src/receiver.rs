@@ -128,12 +128,6 @@ impl E2eReceiver {
         self.last[kind.index()]
     }
 
-    /// Forgets the history of `kind`: back to init, the next valid frame is accepted whatever its
-    /// counter.
-    pub fn reset(&mut self, kind: MessageKind) {
-        self.last[kind.index()] = None;
-    }
-
     /// Checks one frame. Only an accepted frame moves the counter history on: a repeated counter
     /// (no new data) or a wrong sequence is rejected and leaves it as it was, so the next fresh
     /// frame is accepted.
@@ -355,10 +349,6 @@ mod tests {
             worst = worst.max(refused);
         }
         assert_eq!(worst, 16 - 3);
-        // reset: back to init
-        rx.reset(MessageKind::Sensors);
-        assert_eq!(rx.last_counter(MessageKind::Sensors), None);
-        assert!(rx.check(&tx.encode(&sensors()).unwrap()).is_ok());
     }
 
     #[test]

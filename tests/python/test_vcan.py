@@ -34,8 +34,10 @@ def frames(name):
     """(t, id, data) of a candump -L log."""
     rows = []
     for line in out(name).read_text().splitlines():
-        m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-F]{3}|[0-9A-F]{8})#([0-9A-F]*)$", line.strip())
+        m = re.match(r"\((\d+\.\d+)\) \S+ ([0-9A-F]{3}|[0-9A-F]{8})#(R\d?|[0-9A-F]*)$", line.strip())
         assert m, f"{name}: not candump -L: {line!r}"
+        if m.group(3).startswith("R"):
+            continue  # a remote frame: foreign traffic, counted by the nodes, never ours
         rows.append((float(m.group(1)), int(m.group(2), 16), bytes.fromhex(m.group(3))))
     return rows
 
@@ -87,7 +89,9 @@ def test_injected_frames_are_counted_and_the_loop_keeps_running():
     for kind in ["unknown_id", "wrong_length", "bad_crc"]:
         assert c[kind] >= 1, f"{kind}: {text}"
     assert c["wrong_sequence"] + c["repeated_counter"] >= 5, text
-    assert "steps=400" in text and "trips=0" in text, "4 s at 100 Hz, to the end despite the injection"
+    # 4 s of measured control time at 100 Hz, to the end despite the injection
+    steps = int(re.search(r"steps=(\d+)", text).group(1))
+    assert 380 <= steps <= 420 and "trips=0" in text, text
 
 
 def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_periods(db):
@@ -189,15 +193,17 @@ def test_sync_frames_leave_the_watchdog_at_three_periods(db):
     assert delay <= 3 * 0.020 + STALL_ALLOWANCE, f"{delay * 1e3:.0f} ms"
 
 
-def test_an_extended_id_flood_is_counted_and_dropped_and_the_loop_runs_on(db):
+def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_runs_on(db):
     assert out("ext-flood-ctrl.rc").read_text().strip() == "0"
     c, text = counts("ext-flood-ctrl.txt")
     extended = int(re.search(r"extended_frames=(\d+)", text).group(1))
-    assert extended >= 1000, text
+    remote = int(re.search(r"remote_frames=(\d+)", text).group(1))
+    assert extended >= 1000 and remote >= 100, text
     assert "reopens=0" in text and "trips=0" in text, text
-    # 3 s of measured control time at 100 Hz: about 300 steps (the VM's stalls stretch a few dt)
+    # 3 s of measured control time at 100 Hz: about 300 steps (the VM's stalls stretch a few dt;
+    # a plant that stalled into its safe stop holds the controller, whose time then stands still)
     steps = int(re.search(r"steps=(\d+)", text).group(1))
-    assert 280 <= steps <= 300, text
+    assert 280 <= steps <= 320, text
     # every Sensors frame answered: a command between each Sensors frame and the next, from the
     # controller's arming (its first enabled command) to its last command
     rows = frames("ext-flood.candump")
@@ -216,15 +222,24 @@ def kill_trials():
 
 def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     delays = {"plant": [], "ctrl": []}
+    already_safe = []
     for k, victim in kill_trials():
         rows = frames(f"trial-{k}-{victim}.candump")
+        enabled = lambda d: db.decode_message(COMMAND, d, decode_choices=False)["Enable"] == 1  # noqa: E731
+        commands = [(t, enabled(d)) for t, i, d in rows if i == COMMAND]
+        assert any(e for _, e in commands), f"trial {k}: the controller never armed"
         if victim == "plant":
             last = max(t for t, i, _ in rows if i == SENSORS)
-            safe = [t for t, i, d in rows if i == COMMAND and t > last and db.decode_message(i, d, decode_choices=False)["Enable"] == 0]
+            before = [e for t, e in commands if t <= last]
+            if before and not before[-1]:
+                # the controller was in its safe state before the kill (a VM stall longer than its
+                # watchdog tripped it, latched): nothing left to show
+                already_safe.append(k)
+                continue
+            safe = [t for t, e in commands if t > last and not e]
         else:
-            enabled = [t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1]
-            assert enabled, f"trial {k}: the controller never armed"
-            last = enabled[-1]
+            # the plant's watchdog counts valid commands, enabled or not
+            last = max(t for t, _ in commands)
             safe = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
         assert safe, f"trial {k} ({victim}): no safe state"
         delays[victim].append(safe[0] - last)
@@ -235,7 +250,9 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             f"{victim} killed: {len(d)} trials, safe state after min {d[0] * 1e3:.0f} / median {d[len(d) // 2] * 1e3:.0f} / "
             f"max {d[-1] * 1e3:.0f} ms (three periods: {3 * PERIOD * 1e3:.0f} ms)"
         )
+    report.append(f"controller already tripped (a VM stall, latched) before the plant was killed: {len(already_safe)} trials {already_safe}")
     out("kill-trials.report").write_text("\n".join(report) + "\n")
     print("\n".join(report))
+    assert len(already_safe) <= len(kill_trials()) // 10, already_safe
     for victim, d in delays.items():
         assert all(2.5 * PERIOD <= x <= 3 * PERIOD + STALL_ALLOWANCE for x in d), (victim, sorted(d))

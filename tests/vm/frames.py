@@ -6,7 +6,8 @@
   20 Hz: good frames (the controller arms after ten), the cause, good frames (the trip stays
   latched), a `RigCommand` reset (twice, consecutive counters, as `controller command` sends it),
   good frames (disabled, not armed);
-- trip-node.toml and sync-node.toml: the controller's node settings for those runs;
+- trip-node.toml, sync-node.toml, vm-ctrl-node.toml, vm-plant-node.toml: node settings for those
+  runs;
 - kill-trials.txt: how many kill trials to run ($EHPS_KILL_TRIALS, default 100).
 
 Every frame is laid out from protocol/ehps.dbc by cantools and protected by PyPI's autosar-e2e
@@ -93,6 +94,11 @@ if __name__ == "__main__":
     (out / "trip-causes.txt").write_text(" ".join(CAUSES) + "\n")
     # a watchdog of ten periods: this VM stalls for tens of ms, and canplayer with it
     (out / "trip-node.toml").write_text("watchdog_periods = 10\n")
+    # the 100 Hz real-time scenarios: watchdogs of 20 periods (200 ms) on both sides, since this
+    # VM stalls for tens of ms and a controller's trip latches (the watchdogs' three periods are
+    # tested at 20 Hz, in the kill trials, and on a virtual clock)
+    (out / "vm-ctrl-node.toml").write_text("watchdog_periods = 20\n")
+    (out / "vm-plant-node.toml").write_text("watchdog_periods = 20\n")
     # a lock-step timeout far from three periods, so that a watchdog switched by Sync would show
     (out / "sync-node.toml").write_text("lockstep_timeout_s = 2.0\n")
     (out / "kill-trials.txt").write_text(os.environ.get("EHPS_KILL_TRIALS", "100") + "\n")

@@ -27,9 +27,9 @@ kill $DUMP
 
 step "injected frames: unknown ID, wrong length, bad CRC, stale counter (real time, 100 Hz)"
 VALID=$(cat "$OUT/valid-sensors.hex")
-"$PLANT" run --bus vcan0 --rate 100 > "$OUT/inject-plant.txt" 2>&1 &
+"$PLANT" run --bus vcan0 --rate 100 --node-config "$OUT/vm-plant-node.toml" > "$OUT/inject-plant.txt" 2>&1 &
 P=$!
-timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm > "$OUT/inject-ctrl.txt" 2>&1 &
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm --node-config "$OUT/vm-ctrl-node.toml" > "$OUT/inject-ctrl.txt" 2>&1 &
 C=$!
 sleep 1.5
 cansend vcan0 555#0011
@@ -83,9 +83,9 @@ echo $? > "$OUT/kill-ctrl-plant.rc"
 sleep 0.3
 kill $DUMP
 step "the interface goes down and up again: the controller trips, latched; reset and arm resume (real time, 100 Hz)"
-"$PLANT" run --bus vcan0 --rate 100 > "$OUT/bus-down-plant.txt" 2>&1 &
+"$PLANT" run --bus vcan0 --rate 100 --node-config "$OUT/vm-plant-node.toml" > "$OUT/bus-down-plant.txt" 2>&1 &
 P=$!
-timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm > "$OUT/bus-down-ctrl.txt" 2>&1 &
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 4 --arm --node-config "$OUT/vm-ctrl-node.toml" > "$OUT/bus-down-ctrl.txt" 2>&1 &
 C=$!
 sleep 1.5
 ip link set vcan0 down
@@ -140,20 +140,22 @@ wait $C
 sleep 0.3
 kill $DUMP
 
-step "foreign traffic: a flood of extended-ID frames beside the loop (real time, 100 Hz)"
+step "foreign traffic: a flood of extended-ID and remote frames beside the loop (real time, 100 Hz)"
 candump -L -r 8388608 vcan0 > "$OUT/ext-flood.candump" &
 DUMP=$!
 sleep 0.3
-"$PLANT" run --bus vcan0 --rate 100 > "$OUT/ext-flood-plant.txt" 2>&1 &
+"$PLANT" run --bus vcan0 --rate 100 --node-config "$OUT/vm-plant-node.toml" > "$OUT/ext-flood-plant.txt" 2>&1 &
 P=$!
-timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 3 --arm > "$OUT/ext-flood-ctrl.txt" 2>&1 &
+timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 3 --arm --node-config "$OUT/vm-ctrl-node.toml" > "$OUT/ext-flood-ctrl.txt" 2>&1 &
 C=$!
 sleep 0.5
 cangen vcan0 -e -g 1 -n 2000 &
 G=$!
+cangen vcan0 -R -g 10 -n 150 &
+R=$!
 wait $C
 echo $? > "$OUT/ext-flood-ctrl.rc"
-wait $G
+wait $G $R
 kill -TERM $P
 wait $P
 sleep 0.3

@@ -4,8 +4,8 @@
 //!
 //! What it does: declare the liveliness token `alive/gateway` and one publisher per [`Key`]
 //! (`application/json`, `text/plain` for `raw`); read the bus and translate with
-//! [`Telemetry`]; serialise each typed payload ([`crate::schema`]) on the publishing side, off the
-//! bus reader's path.
+//! [`Telemetry`]; serialise each typed payload ([`crate::schema`]) beside the reader, so that the
+//! publishing task only puts.
 //!
 //! What it does not do: send on the bus, subscribe to anything, or retry a dropped sample.
 
@@ -18,7 +18,7 @@ use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
-use crate::telemetry::{Key, Sample, Telemetry, TelemetryConfig};
+use crate::telemetry::{Key, Telemetry, TelemetryConfig};
 use crate::GatewayError;
 
 /// Settings of a gateway run.
@@ -81,12 +81,12 @@ pub async fn run_gateway<T: Transport>(
             .map_err(zerr)?;
         publishers.push(p);
     }
-    let (tx, mut rx) = mpsc::channel::<Sample>(config.queue_capacity.max(1));
+    let (tx, mut rx) = mpsc::channel::<(Key, String)>(config.queue_capacity.max(1));
     let publish_counters = counters.clone();
     let publishing = async move {
-        while let Some(sample) = rx.recv().await {
-            let p = &publishers[sample.key.index()];
-            match p.put(sample.payload.to_text()).await {
+        while let Some((key, text)) = rx.recv().await {
+            let p = &publishers[key.index()];
+            match p.put(text).await {
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }
@@ -123,8 +123,10 @@ pub async fn run_gateway<T: Transport>(
                     telemetry.statistics(start.elapsed().as_micros() as u64, unix_now_s(), drops, &mut samples);
                 }
             }
+            // Serialised here, on the reader's side: the publisher is the throughput's bottleneck
+            // (one task, one put at a time), and the two run on different threads of the runtime.
             for s in samples.drain(..) {
-                if tx.try_send(s).is_err() {
+                if tx.try_send((s.key, s.payload.to_text())).is_err() {
                     counters.queue_drops.fetch_add(1, Ordering::Relaxed);
                 }
             }
