@@ -203,7 +203,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         let Ok(mut p) = progress.lock() else { return };
         match event {
             NodeEvent::Step(step) => {
-                p.metrics.add(step.t_s, step.input.tracking_error_m(), step.output.u_v(), period_s);
+                p.metrics.add(step.t_s, step.input.tracking_error_m(), step.output.u_v(), step.dt_s);
                 if let Ok(mut points) = points.lock() {
                     points.push(TrackingPoint { t_s: step.t_s, x_ref_m: step.reference().x_m, x_m: step.input.x_m });
                 }

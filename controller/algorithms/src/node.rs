@@ -209,7 +209,7 @@ impl ControllerNode {
             recipe,
             reference,
             soft_start: None,
-            supervisor: Supervisor::new(config.safety.clone(), config.arm)?,
+            supervisor: Supervisor::with_period(config.safety.clone(), config.arm, period_s)?,
             k_dr: nominal.k_dr_rad_s_per_v,
             tx: E2eSender::new(config.ids.clone()),
             rx: E2eReceiver::with_config(config.ids.clone(), config.e2e.clone()),
@@ -269,6 +269,8 @@ impl ControllerNode {
             Err(_) => {
                 self.supervisor.trip(TripCause::EncodeFailure);
                 self.follow_supervisor();
+                // and the pump hears zero in this very call
+                self.zero_command(out);
             }
         }
     }
@@ -335,8 +337,8 @@ impl ControllerNode {
             return self.period_us * (1 + u64::from(lost_frames));
         }
         match self.last_used_us {
-            // a measured interval is at least a tenth of a period: two frames in one wake-up
-            // are still two periods of the plant
+            // the measured interval, at least a tenth of a period (frames read back to back
+            // after a stall; the plausibility check allows a whole period between them)
             Some(last) => now_us.saturating_sub(last).max(self.period_us / 10),
             None => self.period_us,
         }
@@ -416,9 +418,9 @@ impl ControllerNode {
     }
 
     /// A `RigCommand` frame (see [`RigCommandReceiver`] for why its counter is taken apart).
-    fn on_rig_frame(&mut self, frame: &CanFrame, out: &mut Vec<CanFrame>) {
+    fn on_rig_frame(&mut self, frame: &CanFrame) {
         match self.rig_rx.take(frame, &self.config.ids) {
-            Ok(Some(command)) => self.on_rig_command(command, out),
+            Ok(Some(command)) => self.on_rig_command(command),
             Ok(None) => {}
             Err(e) => {
                 self.status.raise(fault::INVALID_FRAMES);
@@ -427,15 +429,14 @@ impl ControllerNode {
         }
     }
 
-    fn on_rig_command(&mut self, command: RigCommandKind, out: &mut Vec<CanFrame>) {
+    fn on_rig_command(&mut self, command: RigCommandKind) {
         match command {
             RigCommandKind::Arm => self.supervisor.request_arm(),
             RigCommandKind::Disarm => self.supervisor.disarm(),
             RigCommandKind::Reset => self.supervisor.reset(),
         }
-        if self.supervisor.mode() != Mode::Armed {
-            self.zero_command(out);
-        }
+        // no command here: the next Sensors frame is answered by the new state (in lock-step
+        // every command advances the plant, so an extra one would add a period of delay for good)
         self.follow_supervisor();
     }
 }
@@ -452,7 +453,7 @@ impl Node for ControllerNode {
         let kind = self.config.ids.kind_of(frame.id());
         match kind {
             Some(MessageKind::Sensors | MessageKind::StatusPlant) | None => {}
-            Some(MessageKind::RigCommand) => return self.on_rig_frame(frame, out),
+            Some(MessageKind::RigCommand) => return self.on_rig_frame(frame),
             Some(_) => return,
         }
         let result = self.rx.check(frame);
@@ -475,12 +476,9 @@ impl Node for ControllerNode {
             },
             Err(e) => {
                 if matches!(kind, Some(MessageKind::Sensors)) && matches!(e, ProtocolError::WrongSequence { .. }) {
+                    // not used, and not answered: the genuine frame of the period is (a command
+                    // for a stale frame would advance a lock-step plant once more)
                     self.supervisor.on_wrong_sequence();
-                    if self.supervisor.mode() == Mode::Armed {
-                        self.repeat_held(out);
-                    } else {
-                        self.zero_command(out);
-                    }
                     self.follow_supervisor();
                 }
                 self.status.raise(fault::INVALID_FRAMES);

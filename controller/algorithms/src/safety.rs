@@ -107,6 +107,13 @@ impl SafetyConfig {
                 self.stroke_min_m, self.stroke_max_m
             )));
         }
+        let speed_signal_max = ehps_protocol::spec::SPEED.max;
+        if self.speed_max_rad_s > speed_signal_max {
+            return Err(ControlError::Config(format!(
+                "[safety] speed_max_rad_s = {} exceeds what PumpCommand carries ({speed_signal_max} rad/s)",
+                self.speed_max_rad_s
+            )));
+        }
         if !(self.position_tolerance_m.is_finite() && self.position_tolerance_m >= 0.0) {
             return Err(ControlError::Config(format!(
                 "[safety] position_tolerance_m = {} must be >= 0",
@@ -196,11 +203,18 @@ pub struct Supervisor {
     last_speed_rad_s: f64,
     plant_running: bool,
     implausible_frames: u64,
+    min_interval_s: f64,
 }
 
 impl Supervisor {
     /// A disabled supervisor; `arm_at_start` is `--arm`.
     pub fn new(config: SafetyConfig, arm_at_start: bool) -> Result<Self, ControlError> {
+        Self::with_period(config, arm_at_start, 0.0)
+    }
+
+    /// The same, for a loop of `period_s`: the plausibility check allows at least a period's
+    /// motion between two frames.
+    pub fn with_period(config: SafetyConfig, arm_at_start: bool, period_s: f64) -> Result<Self, ControlError> {
         config.validate()?;
         Ok(Self {
             config,
@@ -214,6 +228,7 @@ impl Supervisor {
             // a plant that never reports status (a bare pump driver) is taken as running
             plant_running: true,
             implausible_frames: 0,
+            min_interval_s: period_s.max(0.0),
         })
     }
 
@@ -266,6 +281,9 @@ impl Supervisor {
             self.good_in_a_row = 0;
             self.implausible_in_a_row = 0;
             self.wrong_sequence_in_a_row = 0;
+            // the next frame is the new baseline: a position that really moved (a sensor
+            // re-mounted, say) must not keep every frame implausible
+            self.last_x_m = None;
         }
     }
 
@@ -275,7 +293,14 @@ impl Supervisor {
         match (state, self.mode) {
             (NodeState::Fault, _) => self.trip(TripCause::PlantFault),
             (_, Mode::Armed) if !self.plant_running => self.mode = Mode::Holding,
-            (_, Mode::Holding) if self.plant_running => self.mode = Mode::Armed,
+            // back through arming: the algorithm afresh, the soft start from where the cylinder
+            // is, the slew limit from zero; nothing held from before the plant stopped
+            (_, Mode::Holding) if self.plant_running => {
+                self.mode = Mode::Disabled;
+                self.arm_requested = true;
+                self.good_in_a_row = 0;
+                self.last_speed_rad_s = 0.0;
+            }
             _ => {}
         }
     }
@@ -303,7 +328,9 @@ impl Supervisor {
         self.wrong_sequence_in_a_row = 0;
         let c = &self.config;
         if let Some(last) = self.last_x_m {
-            let allowed = c.velocity_max_m_s * dt_s.max(0.0) + c.position_tolerance_m;
+            // at least a period: frames read back to back after a stall were still sampled a
+            // period apart
+            let allowed = c.velocity_max_m_s * dt_s.max(self.min_interval_s) + c.position_tolerance_m;
             if (sensors.x_m - last).abs() > allowed {
                 self.implausible_frames += 1;
                 self.implausible_in_a_row += 1;
@@ -376,6 +403,8 @@ impl Supervisor {
 /// (x_d − x0)·s′ in velocity and (x_d − x0)·s″ + 2·ẋ_d·s′ in acceleration; with D the largest
 /// |x_d − x0| over the blend, T is at least `soft_start_s` and long enough that D·max s′ ≤ the
 /// velocity bound and D·max s″ ≤ the acceleration bound (max s′ = 15/(8T), max s″ = 10/(√3·T²)).
+/// The cross term 2·ẋ_d·s′ is not bounded by this: it is the scenario's own velocity, scaled by
+/// at most 15/(4T), and grows as the reference moves faster.
 /// D depends on T for a moving reference, so T is found by lengthening it until both hold.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SoftStart {
@@ -513,6 +542,11 @@ mod tests {
         s.on_sensors(&sensors(0.30), 1e-3);
         assert_eq!(s.mode(), Mode::Tripped(TripCause::PositionJump));
         assert_eq!(s.implausible_frames(), 4);
+        // after a reset the position where the cylinder now reads is the baseline: it can arm
+        s.reset();
+        s.request_arm();
+        let verdicts: Vec<Verdict> = (0..10).map(|_| s.on_sensors(&sensors(0.30), 1e-3)).collect();
+        assert_eq!(verdicts.last(), Some(&Verdict::ArmedNow), "{verdicts:?}");
     }
 
     #[test]
@@ -522,7 +556,10 @@ mod tests {
         assert_eq!(s.mode(), Mode::Holding);
         assert_eq!(s.on_sensors(&sensors(0.25), 1e-3), Verdict::Zero, "no integration while holding");
         s.on_plant_state(NodeState::Running);
-        assert_eq!(s.on_sensors(&sensors(0.25), 1e-3), Verdict::Step);
+        for _ in 0..9 {
+            assert_eq!(s.on_sensors(&sensors(0.25), 1e-3), Verdict::Zero, "back through arming");
+        }
+        assert_eq!(s.on_sensors(&sensors(0.25), 1e-3), Verdict::ArmedNow, "afresh, with a soft start");
         s.on_plant_state(NodeState::Fault);
         assert_eq!(s.mode(), Mode::Tripped(TripCause::PlantFault));
         s.on_plant_state(NodeState::Running);

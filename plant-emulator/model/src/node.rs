@@ -219,9 +219,14 @@ impl PlantNode {
         }
     }
 
-    /// Integrates one period with the applied speed (ramping toward zero in safe stop) and sends
-    /// the measurement.
+    /// Integrates one period and sends the measurement.
     fn advance(&mut self, out: &mut Vec<CanFrame>) {
+        self.integrate_period();
+        self.send_sensors(out);
+    }
+
+    /// Integrates one period with the applied speed (ramping toward zero in safe stop).
+    fn integrate_period(&mut self) {
         let period_s = self.steps_per_period as f64 * DEFAULT_STEP_S;
         if matches!(self.state(), NodeState::SafeStop | NodeState::Fault) {
             let k_dr = self.plant.model().params.k_dr_rad_s_per_v;
@@ -239,7 +244,6 @@ impl PlantNode {
         self.check_pressures();
         let period = PlantPeriod { t_s: self.plant.time_s(), state: self.plant.state(), speed_rad_s: self.speed_rad_s };
         self.events.push(NodeEvent::Step(period));
-        self.send_sensors(out);
     }
 
     fn send_sensors(&mut self, out: &mut Vec<CanFrame>) {
@@ -389,10 +393,10 @@ impl Node for PlantNode {
                     // no controller: keep the model running (in real time) while the pump ramps down
                     self.enter_safe_stop();
                     let periods = (self.config.lockstep_timeout_s * self.config.rate_hz).round().max(1.0) as u64;
+                    // only the last measurement of the catch-up goes out: none is encoded before
+                    // it, so its E2E counter follows the last one sent
                     for _ in 0..periods {
-                        self.advance(out);
-                        // only the last measurement of the catch-up goes out
-                        out.retain(|f| f.id() == self.config.ids.status_plant);
+                        self.integrate_period();
                     }
                     self.send_sensors(out);
                 } else {
