@@ -28,6 +28,16 @@ pub(crate) fn require_positive(what: &'static str, values: &[(&'static str, f64)
     require(what, values, |v| v > 0.0, "must be > 0")
 }
 
+/// Fails with [`ControlError::InvalidGain`] for the first value that is not in (0, `max`].
+pub(crate) fn require_at_most(
+    what: &'static str,
+    max: f64,
+    rule: &'static str,
+    values: &[(&'static str, f64)],
+) -> Result<(), ControlError> {
+    require(what, values, |v| v > 0.0 && v <= max, rule)
+}
+
 /// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and >= 0.
 pub(crate) fn require_non_negative(what: &'static str, values: &[(&'static str, f64)]) -> Result<(), ControlError> {
     require(what, values, |v| v >= 0.0, "must be >= 0")

@@ -185,6 +185,18 @@ impl ControllerNode {
                 ("lockstep_timeout_s", config.lockstep_timeout_s),
             ],
         )?;
+        // bounded so that every deadline fits the runner's µs clock; the plant steps at 0.1 ms
+        crate::error::require_at_most("node", 1.0e4, "must be in (0, 10000] Hz", &[("rate_hz", config.rate_hz)])?;
+        crate::error::require_at_most(
+            "node",
+            3600.0,
+            "must be in (0, 3600] s",
+            &[
+                ("status_period_s", config.status_period_s),
+                ("diag_period_s", config.diag_period_s),
+                ("lockstep_timeout_s", config.lockstep_timeout_s),
+            ],
+        )?;
         if config.watchdog_periods == 0 {
             return Err(ControlError::InvalidGain {
                 what: "node",
@@ -713,6 +725,16 @@ mod tests {
         n.on_frame(0, &sensors(&mut tx, 0.20), &mut out);
         let r = *n.last_step().unwrap().reference();
         assert!((r.x_m - 0.20).abs() < 1e-9 && r.v_m_s.abs() < 1e-9, "{r:?}");
+    }
+
+    #[test]
+    fn unusable_rates_and_periods_are_refused() {
+        let (c, p) = (ControllerConfig::default(), PlantParams::default());
+        let new = |config| ControllerNode::new(AlgorithmId::Pid, &c, &p, ReferenceSpec::default(), config, 1);
+        assert!(new(ControllerNodeConfig { rate_hz: 1e9, ..config(None) }).is_err());
+        assert!(new(ControllerNodeConfig { lockstep_timeout_s: 1e300, ..config(None) }).is_err());
+        assert!(new(ControllerNodeConfig { status_period_s: f64::INFINITY, ..config(None) }).is_err());
+        assert!(new(config(None)).is_ok());
     }
 
     #[test]

@@ -147,6 +147,14 @@ impl PlantNode {
     /// A node around `plant`; fails when the rate does not divide 10 kHz or a setting is not usable.
     pub fn new(plant: Plant, config: PlantNodeConfig) -> Result<Self, PlantError> {
         let steps_per_period = steps_per_period(config.rate_hz)?;
+        for (name, value) in
+            [("lockstep_timeout_s", config.lockstep_timeout_s), ("status_period_s", config.status_period_s)]
+        {
+            // bounded so that every deadline fits the runner's µs clock
+            if !(value.is_finite() && value > 0.0 && value <= 3600.0) {
+                return Err(PlantError::InvalidParameter { name, value, rule: "must be in (0, 3600] s" });
+            }
+        }
         for (name, value) in [
             ("lockstep_timeout_s", config.lockstep_timeout_s),
             ("ramp_time_s", config.ramp_time_s),
