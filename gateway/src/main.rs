@@ -167,6 +167,13 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     if let Some(cause) = s.trip {
         eprintln!("demo: the controller tripped ({cause}) and the run ended there; see metrics.json");
     }
+    if s.plant_safe_stops > 0 {
+        eprintln!(
+            "demo: the plant's watchdog stopped the pump {} time(s) (the machine stalled for over 100 periods); \
+             the controller armed afresh each time and the scenario restarted ({} arms)",
+            s.plant_safe_stops, s.controller_arms
+        );
+    }
     let m = &s.metrics;
     println!("algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  RMS u [V]     steps  reaction p50/p99 [µs]  published  drops");
     println!(

@@ -68,6 +68,10 @@ pub struct DemoSummary {
     pub controller_timeouts: u64,
     /// Real-time periods the plant started late.
     pub plant_overruns: u64,
+    /// Times the plant's watchdog stopped the pump (each one restarts the scenario).
+    pub plant_safe_stops: u64,
+    /// Times the controller armed (1 in a run without a safe stop).
+    pub controller_arms: u64,
     /// Frames the controller rejected, by class (invalid-frame events).
     pub controller_invalid_frames: u64,
     /// Times a node reported bus trouble.
@@ -90,6 +94,8 @@ impl DemoSummary {
             "queue_drops": self.queue_drops,
             "controller_timeouts": self.controller_timeouts,
             "plant_overruns": self.plant_overruns,
+            "plant_safe_stops": self.plant_safe_stops,
+            "controller_arms": self.controller_arms,
             "controller_invalid_frames": self.controller_invalid_frames,
             "bus_trouble_events": self.bus_trouble_events,
             "interrupted": self.interrupted,
@@ -133,12 +139,15 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     }
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    let mut plant =
-        PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), PlantNodeConfig::default())
-            .map_err(usage)?;
-    // Armed at start, as `controller run --arm`: nothing moves before the plant runs. The
-    // watchdog waits 100 periods rather than 3: the demo runs on desktops and virtual machines,
-    // which stall for tens of ms now and then, and a trip latches (the run then ends, below).
+    // Both watchdogs wait 100 periods rather than 3: the demo runs on desktops and virtual
+    // machines, which stall for tens of ms now and then. A controller trip latches (the run then
+    // ends, below); a plant's safe stop makes the controller arm afresh when the plant runs
+    // again, and the scenario's time restarts from zero, so a 3-period plant watchdog on a busy
+    // machine would keep a run from ever reaching its duration.
+    let plant_config = PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() };
+    let mut plant = PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config)
+        .map_err(usage)?;
+    // Armed at start, as `controller run --arm`: nothing moves before the plant runs.
     let node_config = ControllerNodeConfig {
         duration_s: Some(duration_s),
         arm: true,
@@ -289,6 +298,8 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         queue_drops: counters.queue_drops.load(Ordering::Relaxed),
         controller_timeouts: controller.stats().timeouts,
         plant_overruns: plant.stats().overruns,
+        plant_safe_stops: plant.stats().safe_stops,
+        controller_arms: controller.stats().arms,
         controller_invalid_frames: progress.invalid_frames,
         bus_trouble_events: progress.bus_trouble,
         interrupted: interrupted.load(Ordering::Relaxed),

@@ -58,20 +58,25 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
         json.dumps({"mode": "peer", "connect": {"endpoints": [endpoint]}, "listen": {"endpoints": []},
                     "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
     )
-    seen = {}
+    received = []
     with zenoh.open(conf) as session:
+        # read until the demo ends, however long a busy machine makes it take; decode afterwards
+        # so that reading keeps up
         subscriber = session.declare_subscriber("ehps/pytest/**")
-        deadline = time.time() + 15
+        deadline = time.time() + 120
         while time.time() < deadline and demo.poll() is None:
             sample = subscriber.try_recv()
             if sample is None:
                 time.sleep(0.001)
                 continue
-            key = str(sample.key_expr)
-            text = sample.payload.to_string()
-            seen.setdefault(key, []).append(text if key.endswith("/raw") else json.loads(text))
+            received.append((str(sample.key_expr), sample.payload.to_string()))
+        if demo.poll() is None:
+            demo.kill()
     out, err = demo.communicate(timeout=30)
     assert demo.returncode == 0, err
+    seen = {}
+    for key, text in received:
+        seen.setdefault(key, []).append(text if key.endswith("/raw") else json.loads(text))
     for key in KEYS:
         assert f"ehps/pytest/{key}" in seen, (key, sorted(seen))
     violations = schema_violations(seen, "ehps/pytest/")
