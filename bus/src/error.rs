@@ -33,7 +33,7 @@ pub enum BusError {
         /// The OS error.
         source: std::io::Error,
     },
-    /// A frame that the protocol cannot carry (extended, remote or CAN FD) was received.
+    /// A frame that cannot be carried (remote or CAN FD received, or an identifier out of range to send).
     #[error("unsupported frame on {interface}: {what}")]
     Unsupported {
         /// Interface name.

@@ -116,7 +116,7 @@ impl<T: Transport> FaultInjector<T> {
             let mut data = [0u8; 8];
             data[..frame.data().len()].copy_from_slice(frame.data());
             data[bit / 8] ^= 1 << (bit % 8);
-            frame = CanFrame::new(u32::from(frame.id()), &data[..usize::from(frame.len())]).unwrap_or(frame);
+            frame = frame.with_data(&data[..usize::from(frame.len())]).unwrap_or(frame);
             self.counts.corrupted += 1;
         }
         let delay = self.rng.gen_bool(c.delay);

@@ -57,10 +57,12 @@ pub trait Transport {
     }
 }
 
-/// What a transport counted and dropped as not ours, and how often it reopened its socket.
+/// What a transport counted as not this project's own traffic (remote and error frames are
+/// dropped; extended frames are passed on, for a sensor map to use), and how often it reopened
+/// its socket.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ForeignCounts {
-    /// Extended-ID data frames (J1939, CANopen with 29-bit IDs).
+    /// Extended-ID data frames received (J1939, vendor sensors): passed on, not dropped.
     pub extended: u64,
     /// Remote frames.
     pub remote: u64,

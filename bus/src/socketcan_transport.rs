@@ -1,14 +1,15 @@
 //! SocketCAN through the socketcan crate's tokio socket: any interface (`vcan0`, `can0`), error
 //! frames enabled so that bus-off and error-passive states reach the logs and `Status`.
 //!
-//! Foreign traffic is not trouble: on a bus shared with J1939 or CANopen devices, extended-ID and
-//! remote frames are counted and dropped here, never passed on as errors (which would make the
-//! runner back off). Error frames are counted and reported (`BusError::ErrorFrame`, shown as
+//! Foreign traffic is not trouble: on a bus shared with J1939 or CANopen devices, remote frames are
+//! counted and dropped here, and extended-ID frames counted and passed on (the user's sensors may
+//! be among them; a node ignores identifiers it does not know), never reported as errors (which
+//! would make the runner back off). Error frames are counted and reported (`BusError::ErrorFrame`, shown as
 //! `BUS_ERROR` in `Status`), but the socket is fine and is not reopened.
 
 use ehps_protocol::CanFrame;
 use socketcan::tokio::CanSocket;
-use socketcan::{EmbeddedFrame, Id, SocketOptions, StandardId};
+use socketcan::{EmbeddedFrame, ExtendedId, Id, SocketOptions, StandardId};
 
 use crate::{BusError, ForeignCounts, Transport};
 
@@ -40,9 +41,13 @@ impl SocketCan {
 
 impl Transport for SocketCan {
     async fn send(&mut self, frame: &CanFrame) -> Result<(), BusError> {
-        let id = StandardId::new(frame.id())
-            .ok_or(BusError::Unsupported { interface: self.interface.clone(), what: "extended id" })?;
-        let out = socketcan::CanFrame::new(Id::Standard(id), frame.data())
+        let id = if frame.is_extended() {
+            ExtendedId::new(frame.id()).map(Id::Extended)
+        } else {
+            frame.standard_id().and_then(StandardId::new).map(Id::Standard)
+        }
+        .ok_or(BusError::Unsupported { interface: self.interface.clone(), what: "identifier" })?;
+        let out = socketcan::CanFrame::new(id, frame.data())
             .ok_or(BusError::Unsupported { interface: self.interface.clone(), what: "frame" })?;
         self.socket.write_frame(out).await.map_err(|e| self.io(e))
     }
@@ -52,8 +57,13 @@ impl Transport for SocketCan {
             // cancel-safe: a frame is either still in the socket or returned whole
             let frame = self.socket.read_frame().await.map_err(|e| self.io(e))?;
             match classify(frame) {
-                Incoming::Frame(f) => return Ok(f),
-                Incoming::Extended => self.foreign.extended += 1,
+                Incoming::Frame(f) => {
+                    if f.is_extended() {
+                        // counted, and passed on: a node uses those its sensor map names
+                        self.foreign.extended += 1;
+                    }
+                    return Ok(f);
+                }
                 Incoming::Remote => self.foreign.remote += 1,
                 Incoming::Error(description) => {
                     self.foreign.error_frames += 1;
@@ -83,10 +93,8 @@ impl Transport for SocketCan {
 /// What one received SocketCAN frame is to this project.
 #[derive(Debug, PartialEq)]
 enum Incoming {
-    /// A classic standard-ID data frame.
+    /// A classic data frame, standard or extended (J1939, a vendor's sensors).
     Frame(CanFrame),
-    /// Someone else's extended-ID data frame (J1939, say).
-    Extended,
     /// A remote request.
     Remote,
     /// An error frame, decoded.
@@ -100,7 +108,7 @@ fn classify(frame: socketcan::CanFrame) -> Incoming {
             Id::Standard(id) => {
                 CanFrame::new(u32::from(id.as_raw()), d.data()).map_or(Incoming::Remote, Incoming::Frame)
             }
-            Id::Extended(_) => Incoming::Extended,
+            Id::Extended(id) => CanFrame::new_extended(id.as_raw(), d.data()).map_or(Incoming::Remote, Incoming::Frame),
         },
         socketcan::CanFrame::Remote(_) => Incoming::Remote,
         socketcan::CanFrame::Error(e) => Incoming::Error(e.into_error().to_string()),
@@ -113,11 +121,10 @@ mod tests {
 
     #[test]
     fn foreign_frames_are_told_apart_from_ours() {
-        use socketcan::ExtendedId;
         let ours = socketcan::CanFrame::new(StandardId::new(0x101).unwrap(), &[1, 2, 3]).unwrap();
         assert_eq!(classify(ours), Incoming::Frame(CanFrame::new(0x101, &[1, 2, 3]).unwrap()));
         let j1939 = socketcan::CanFrame::new(ExtendedId::new(0x18FEF100).unwrap(), &[0; 8]).unwrap();
-        assert_eq!(classify(j1939), Incoming::Extended);
+        assert_eq!(classify(j1939), Incoming::Frame(CanFrame::new_extended(0x18FEF100, &[0; 8]).unwrap()));
         let rtr = socketcan::CanFrame::new_remote(StandardId::new(0x101).unwrap(), 2).unwrap();
         assert_eq!(classify(rtr), Incoming::Remote);
         let err = socketcan::CanFrame::Error(socketcan::CanErrorFrame::new_error(0x40, &[0; 8]).unwrap());

@@ -7,6 +7,7 @@
 //! algorithms beyond the protocol's names for them.
 
 pub mod bus;
+pub mod drive;
 
 use std::io::IsTerminal;
 use std::process::ExitCode;

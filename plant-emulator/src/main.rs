@@ -43,6 +43,8 @@ enum Command {
 struct RunArgs {
     #[command(flatten)]
     bus: ehps_cli::bus::BusArgs,
+    #[command(flatten)]
+    drive: ehps_cli::drive::DriveArgs,
     /// Plant parameter overrides (TOML, names as in shared/ehps-model.md).
     #[arg(long)]
     params: Option<PathBuf>,
@@ -68,6 +70,12 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     config.lockstep |= args.lockstep;
     let plant = Plant::new(Model::new(params).map_err(usage)?);
+    if let Some(drive) = args.drive.drive_config()? {
+        return run_canopen_rig(args, plant, config, &drive);
+    }
+    if args.drive.sensor_map.is_some() {
+        return Err(usage("--sensor-map is for the CANopen rig: add --drive cia402"));
+    }
     let mut node = PlantNode::new(plant, config.clone()).map_err(usage)?;
     tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
@@ -81,6 +89,35 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         bus_errors = report.bus_errors,
         "stopped; commands received: {}",
         ehps_protocol::FrameClass::summary(&s.frames)
+    );
+    Ok(())
+}
+
+/// `run --drive cia402`: a CiA 402 drive node turning the model's pump, the sensors as the map
+/// describes, on each SYNC.
+fn run_canopen_rig(
+    args: &RunArgs,
+    plant: Plant,
+    config: ehps_plant_model::node::PlantNodeConfig,
+    drive: &ehps_canopen::config::DriveConfig,
+) -> anyhow::Result<()> {
+    use ehps_plant_model::canopen_rig::CanopenRigNode;
+    let map = args.drive.sensor_map(|| Ok(ehps_sensor_map::SensorMap::native()))?;
+    let emulated = ehps_canopen::drive::EmulatedDrive::new(drive.node_id, drive.velocity_units_per_rad_s)
+        .map_err(|e| usage(format!("drive configuration: {e}")))?;
+    let mut node = CanopenRigNode::new(plant, config.clone(), emulated, &map).map_err(usage)?;
+    tracing::info!(rate_hz = config.rate_hz, node_id = drive.node_id, sensors = map.origin(), "CANopen rig emulator");
+    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
+    let s = node.stats();
+    tracing::info!(
+        periods = s.periods,
+        targets = s.commands,
+        overruns = s.overruns,
+        safe_stops = s.safe_stops,
+        sent = report.sent,
+        bus_errors = report.bus_errors,
+        "stopped; drive {:?}",
+        node.drive().drive_state()
     );
     Ok(())
 }

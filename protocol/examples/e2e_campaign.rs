@@ -125,7 +125,7 @@ fn random_flips(kind: MessageKind, frames: u64, rng: &mut Rng) -> [Tally; 4] {
             t.tried += 1;
             t.crc_ok += u64::from(e2e::p02_check(&list, &data));
             let mut rx = live.clone();
-            let corrupted = CanFrame::new(u32::from(frame.id()), &data).expect("same length");
+            let corrupted = frame.with_data(&data).expect("same length");
             t.rx_ok += u64::from(rx.check(&corrupted).is_ok());
         }
         live.check(&frame).expect("the valid frame in sequence");
@@ -189,7 +189,7 @@ fn exhaustive(message: &Message, old_data_id: u16) -> [(Tally, Alternatives); 4]
                 t.tried += 1;
                 t.crc_ok += u64::from(e2e::p02_check(&list, &data));
                 let mut rx = primed.clone();
-                let corrupted = CanFrame::new(u32::from(good.id()), &data).expect("same length");
+                let corrupted = good.with_data(&data).expect("same length");
                 t.rx_ok += u64::from(rx.check(&corrupted).is_ok());
             });
         }

@@ -10,6 +10,23 @@ pub fn worst_case_frame_bits(dlc: u8) -> u32 {
     n + 47 + (34 + n - 1) / 4
 }
 
+/// Worst-case length in bits of a classic extended-format (29-bit ID) data frame with `dlc`
+/// bytes, including the interframe space: 8n + 67 + ⌊(54 + 8n − 1)/4⌋ (20 more arbitration and
+/// control bits than the base format, all of them stuffable).
+pub fn worst_case_extended_frame_bits(dlc: u8) -> u32 {
+    let n = 8 * u32::from(dlc);
+    n + 67 + (54 + n - 1) / 4
+}
+
+/// Worst-case length in bits of `frame` as it is on the wire, base or extended format.
+pub fn worst_case_bits(frame: &crate::CanFrame) -> u32 {
+    if frame.is_extended() {
+        worst_case_extended_frame_bits(frame.len())
+    } else {
+        worst_case_frame_bits(frame.len())
+    }
+}
+
 /// How often each message is sent.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Schedule {
@@ -80,6 +97,11 @@ mod tests {
     fn frame_lengths_match_the_published_worst_case() {
         // 8 bytes: 64 + 47 + 24 = 135 bits (the figure quoted for base-format frames).
         assert_eq!(worst_case_frame_bits(8), 135);
+        // extended format: 160 bits for 8 bytes, 80 for none (Davis et al., 2007)
+        assert_eq!(worst_case_extended_frame_bits(8), 160);
+        assert_eq!(worst_case_extended_frame_bits(0), 80);
+        let j1939 = crate::CanFrame::new_extended(0x18FE_F100, &[0; 8]).unwrap();
+        assert_eq!(worst_case_bits(&j1939), 160);
         assert_eq!(worst_case_frame_bits(0), 55);
         assert_eq!(worst_case_frame_bits(5), 105);
         assert_eq!(worst_case_frame_bits(spec::RIG_COMMAND.dlc), 85);

@@ -33,7 +33,11 @@ pub fn write_line(
     interface: &str,
     frame: &CanFrame,
 ) -> std::io::Result<()> {
-    write!(out, "({secs}.{micros:06}) {interface} {:03X}#", frame.id())?;
+    if frame.is_extended() {
+        write!(out, "({secs}.{micros:06}) {interface} {:08X}#", frame.id())?;
+    } else {
+        write!(out, "({secs}.{micros:06}) {interface} {:03X}#", frame.id())?;
+    }
     for b in frame.data() {
         write!(out, "{b:02X}")?;
     }
@@ -44,7 +48,8 @@ fn bad(reason: impl Into<String>) -> ProtocolError {
     ProtocolError::BadLogLine { line: 0, reason: reason.into() }
 }
 
-/// Parses one line. Extended, remote and CAN FD frames are reported as errors: the protocol has none.
+/// Parses one line: 3 hex digits are an 11-bit identifier, 8 a 29-bit one (candump's own rule).
+/// Remote and CAN FD frames are reported as errors: the protocol has none.
 pub fn parse_line(line: &str) -> Result<LogEntry, ProtocolError> {
     let mut parts = line.split_whitespace();
     let (ts, interface, frame) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
@@ -63,9 +68,11 @@ pub fn parse_line(line: &str) -> Result<LogEntry, ProtocolError> {
     if data.starts_with('#') || data.starts_with('R') {
         return Err(bad("CAN FD and remote frames are not part of the protocol"));
     }
-    if id.len() != 3 {
-        return Err(bad("only 11-bit identifiers (3 hex digits) are part of the protocol"));
-    }
+    let extended = match id.len() {
+        3 => false,
+        8 => true,
+        _ => return Err(bad("an identifier is 3 hex digits (11-bit) or 8 (29-bit)")),
+    };
     let id = u32::from_str_radix(id, 16).map_err(|_| bad("identifier is not hexadecimal"))?;
     if data.len() % 2 != 0 || data.len() > 16 {
         return Err(bad("data must be 0 to 8 bytes in hex pairs"));
@@ -75,7 +82,8 @@ pub fn parse_line(line: &str) -> Result<LogEntry, ProtocolError> {
         let s = std::str::from_utf8(pair).map_err(|_| bad("data is not hexadecimal"))?;
         bytes[i] = u8::from_str_radix(s, 16).map_err(|_| bad("data is not hexadecimal"))?;
     }
-    let frame = CanFrame::new(id, &bytes[..data.len() / 2])?;
+    let data = &bytes[..data.len() / 2];
+    let frame = if extended { CanFrame::new_extended(id, data)? } else { CanFrame::new(id, data)? };
     Ok(LogEntry { secs, micros, interface: interface.to_string(), frame })
 }
 
@@ -95,11 +103,16 @@ mod tests {
         );
         let empty = CanFrame::new(0x7FF, &[]).expect("valid");
         assert_eq!(format_line(0, 5, "can0", &empty), "(0.000005) can0 7FF#");
+        let j1939 = CanFrame::new_extended(0x18FE_F100, &[1, 2]).expect("valid");
+        assert_eq!(format_line(2, 0, "can0", &j1939), "(2.000000) can0 18FEF100#0102");
+        assert_eq!(parse_line("(2.000000) can0 18FEF100#0102").expect("parses").frame, j1939);
+        assert_eq!(parse_line("(2.000000) can0 00000101#").expect("parses").frame.standard_id(), None);
         for bad_line in [
             "",
             "(1.000000) vcan0",
             "(1.0) vcan0 123#00",
-            "(1.000000) vcan0 12345678#00",
+            "(1.000000) vcan0 1234#00",
+            "(1.000000) vcan0 3FFFFFFF#00",
             "(1.000000) vcan0 123#0",
             "(1.000000) vcan0 123##100",
             "(1.000000) vcan0 123#ZZ",

@@ -18,11 +18,12 @@ pub enum ProtocolError {
         /// The length given.
         len: usize,
     },
-    /// The frame's identifier is not one of the protocol's messages (under the configured IDs).
+    /// The frame's identifier is not one of the protocol's messages (under the configured IDs;
+    /// an extended frame never is).
     #[error("unknown CAN ID 0x{id:03X}")]
     UnknownId {
-        /// The identifier received.
-        id: u16,
+        /// The identifier received (11 or 29 bits).
+        id: u32,
     },
     /// The data length code does not match the message's length.
     #[error("{message}: wrong length {got} bytes, expected {expected}")]

@@ -37,7 +37,7 @@ pub mod signal;
 pub mod spec;
 
 pub use error::ProtocolError;
-pub use frame::{CanFrame, MAX_STANDARD_ID};
+pub use frame::{CanFrame, MAX_EXTENDED_ID, MAX_STANDARD_ID};
 pub use ids::CanIds;
 pub use message::{
     decode, encode, AlgorithmId, ControllerDiag, Decoded, GainPair, Message, NodeId, NodeState, PumpCommand,

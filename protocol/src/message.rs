@@ -119,11 +119,19 @@ pub enum TripCause {
     EncodeFailure = 10,
     /// A speed beyond the pump's limit.
     SpeedLimit = 11,
+    /// The CANopen drive's heartbeat stopped (or it left operational).
+    DriveHeartbeatLost = 12,
+    /// The CANopen drive sent an emergency (EMCY) message.
+    DriveEmergency = 13,
+    /// The CANopen drive's statusword shows a fault, or it would not enable.
+    DriveFault = 14,
+    /// The CANopen drive booted again mid-run: it lost its configuration.
+    DriveRebooted = 15,
 }
 
 impl TripCause {
     /// Every cause, in `TripCause` value order.
-    pub const ALL: [TripCause; 12] = [
+    pub const ALL: [TripCause; 16] = [
         TripCause::None,
         TripCause::SensorsTimeout,
         TripCause::CommandTimeout,
@@ -136,6 +144,10 @@ impl TripCause {
         TripCause::AlgorithmFault,
         TripCause::EncodeFailure,
         TripCause::SpeedLimit,
+        TripCause::DriveHeartbeatLost,
+        TripCause::DriveEmergency,
+        TripCause::DriveFault,
+        TripCause::DriveRebooted,
     ];
 
     /// snake_case name, as in the DBC value table, telemetry and logs.
@@ -153,6 +165,10 @@ impl TripCause {
             TripCause::AlgorithmFault => "algorithm_fault",
             TripCause::EncodeFailure => "encode_failure",
             TripCause::SpeedLimit => "speed_limit",
+            TripCause::DriveHeartbeatLost => "drive_heartbeat_lost",
+            TripCause::DriveEmergency => "drive_emergency",
+            TripCause::DriveFault => "drive_fault",
+            TripCause::DriveRebooted => "drive_rebooted",
         }
     }
 }
@@ -438,7 +454,7 @@ fn enum_out_of_range(spec: &MessageSpec, signal: &SignalSpec, value: u64) -> Pro
 /// with the message's data ID list) and every signal's range are checked. The counter sequence is
 /// [`crate::E2eReceiver`]'s job.
 pub fn decode(frame: &CanFrame, ids: &CanIds) -> Result<Decoded, ProtocolError> {
-    let kind = ids.kind_of(frame.id()).ok_or(ProtocolError::UnknownId { id: frame.id() })?;
+    let kind = frame.standard_id().and_then(|id| ids.kind_of(id)).ok_or(ProtocolError::UnknownId { id: frame.id() })?;
     let spec = kind.spec();
     if frame.len() != spec.dlc {
         return Err(ProtocolError::WrongLength { message: spec.name, expected: spec.dlc, got: frame.len() });

@@ -244,7 +244,7 @@ mod tests {
         assert_eq!(rx.take(&f, &ids).unwrap(), None, "the same frame again is a repeat");
         let mut bad = f.data().to_vec();
         bad[0] ^= 1;
-        assert!(rx.take(&CanFrame::new(u32::from(f.id()), &bad).unwrap(), &ids).is_err());
+        assert!(rx.take(&f.with_data(&bad).unwrap(), &ids).is_err());
     }
 
     #[test]

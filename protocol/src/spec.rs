@@ -226,8 +226,12 @@ pub const TRIP_CAUSE: SignalSpec = SignalSpec {
         (9, "algorithm_fault"),
         (10, "encode_failure"),
         (11, "speed_limit"),
+        (12, "drive_heartbeat_lost"),
+        (13, "drive_emergency"),
+        (14, "drive_fault"),
+        (15, "drive_rebooted"),
     ],
-    ..uint("TripCause", 12, 4, 1.0, 11.0, "", "Why the node tripped (latched until a reset); none otherwise")
+    ..uint("TripCause", 12, 4, 1.0, 15.0, "", "Why the node tripped (latched until a reset); none otherwise")
 };
 /// `FaultCode` in `Status`.
 pub const FAULT_CODE: SignalSpec = uint(

@@ -174,7 +174,8 @@ fn every_state_trip_cause_and_command_round_trips_and_values_beyond_their_tables
             assert_eq!((d.message, d.counter), (m, Some(counter)));
         }
     }
-    // State 6..15 and TripCause 12..15 are out of range
+    // State 6..15 are out of range; TripCause uses all of its 4 bits (0..=15, the last four the
+    // CiA 402 drive's causes)
     let status = encode(
         &Message::Status(Status {
             node: NodeId::Plant,
@@ -193,7 +194,7 @@ fn every_state_trip_cause_and_command_round_trips_and_values_beyond_their_tables
         assert_eq!(r.is_ok(), raw <= 5, "State {raw}");
         data[1] = raw << 4; // TripCause
         let r = decode(&CanFrame::new(0x701, &data).unwrap(), &ids());
-        assert_eq!(r.is_ok(), raw <= 11, "TripCause {raw}");
+        assert!(r.is_ok(), "TripCause {raw}");
     }
     // Command 0 and 4..15 are out of range (a valid CRC over them)
     for raw in 0..16u8 {

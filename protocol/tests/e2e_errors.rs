@@ -62,7 +62,7 @@ fn errors_caught(message: &Message, weight: usize) -> (u64, u64, u64) {
                 crc_ok += 1;
             }
             let mut rx = primed.clone();
-            if rx.check(&CanFrame::new(u32::from(good.id()), &data).unwrap()).is_ok() {
+            if rx.check(&good.with_data(&data).unwrap()).is_ok() {
                 rx_ok += 1;
             }
         });

@@ -44,7 +44,8 @@ def test_rig_command_and_the_status_tables(db):
         causes = [str(trip.choices[k]) for k in sorted(trip.choices)]
         assert causes == ["none", "sensors_timeout", "command_timeout", "over_pressure_p1", "over_pressure_p2",
                           "out_of_stroke", "position_jump", "wrong_sequence", "plant_fault", "algorithm_fault",
-                          "encode_failure", "speed_limit"]
+                          "encode_failure", "speed_limit", "drive_heartbeat_lost", "drive_emergency",
+                          "drive_fault", "drive_rebooted"]
 
 
 @pytest.mark.parametrize("vector", VECTORS, ids=[f"{v['message']}-{i}" for i, v in enumerate(VECTORS)])

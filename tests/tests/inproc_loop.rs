@@ -167,7 +167,7 @@ impl<T: ehps_bus::Transport> ehps_bus::Transport for LosesOneFrame<T> {
     }
     async fn recv(&mut self) -> Result<ehps_protocol::CanFrame, ehps_bus::BusError> {
         let frame = self.inner.recv().await?;
-        if frame.id() != ehps_protocol::CanIds::default().sensors {
+        if frame.standard_id() != Some(ehps_protocol::CanIds::default().sensors) {
             return Ok(frame);
         }
         self.seen += 1;

@@ -16,6 +16,7 @@ pub mod acnn;
 pub mod acpid;
 pub mod algorithms;
 pub mod backstepping;
+mod drive_link;
 mod error;
 pub mod levant;
 pub mod node;

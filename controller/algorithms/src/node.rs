@@ -23,12 +23,18 @@ use ehps_plant_model::PlantParams;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
     AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eConfig, E2eReceiver, E2eSender, EventQueue, FrameClass, Message,
-    MessageKind, Node, NodeEvent, NodeId, NodeState, ProtocolError, PumpCommand, RigCommandKind, RigCommandReceiver,
+    MessageKind, Node, NodeEvent, NodeId, NodeState, PumpCommand, RigCommandKind, RigCommandReceiver,
     Sensors, StatusReporter, TripCause,
 };
 use serde::{Deserialize, Serialize};
 
+use ehps_canopen::config::DriveConfig;
+use ehps_sensor_map::{SensorDecoder, SensorMap};
+
+use ehps_canopen::master::Cia402Master;
+
 use crate::algorithms::{AnyController, AnyOutput, ControllerConfig};
+use crate::drive_link::DriveLink;
 use crate::safety::{Mode, SafetyConfig, SoftStart, Supervisor, Verdict};
 use crate::scenario::ReferenceSpec;
 use crate::types::{ControlInput, Internals, Reference};
@@ -78,6 +84,35 @@ impl Default for ControllerNodeConfig {
             e2e: E2eConfig::default(),
             ids: CanIds::default(),
         }
+    }
+}
+
+/// Where the controller's measurements come from and what it commands.
+#[derive(Debug, Clone)]
+pub struct ControllerIo {
+    /// The sensor frames (the native `Sensors` frame is one such map).
+    pub sensors: SensorMap,
+    /// The pump driver.
+    pub drive: DriveSpec,
+}
+
+/// The pump driver the controller commands.
+#[derive(Debug, Clone, PartialEq)]
+pub enum DriveSpec {
+    /// This project's `PumpCommand`.
+    Native,
+    /// A CANopen CiA 402 drive in a velocity mode, the controller its master.
+    Cia402(DriveConfig),
+}
+
+impl ControllerIo {
+    /// The native protocol: `Sensors` at `[ids] sensors` with the node's E2E settings, and
+    /// `PumpCommand`.
+    pub fn native(config: &ControllerNodeConfig) -> Result<Self, ControlError> {
+        let sensors = SensorMap::native_at(config.ids.sensors)
+            .and_then(|m| m.with_max_delta_counter(config.e2e.max_delta_counter))
+            .map_err(|e| ControlError::Config(e.to_string()))?;
+        Ok(Self { sensors, drive: DriveSpec::Native })
     }
 }
 
@@ -144,7 +179,11 @@ pub struct ControllerNode {
     supervisor: Supervisor,
     k_dr: f64,
     tx: E2eSender,
+    /// The plant's `Status` (native protocol only).
     rx: E2eReceiver,
+    /// The one sensor path: the native `Sensors` frame is one sensor map among others.
+    sensor_rx: SensorDecoder,
+    drive: DriveLink,
     period_us: u64,
     status: StatusReporter,
     events: EventQueue<ControlStep>,
@@ -175,6 +214,20 @@ impl ControllerNode {
         reference: ReferenceSpec,
         config: ControllerNodeConfig,
         seed: u64,
+    ) -> Result<Self, ControlError> {
+        let io = ControllerIo::native(&config)?;
+        Self::with_io(algorithm, controllers, nominal, reference, config, seed, io)
+    }
+
+    /// The same, with the sensors from `io.sensors` and the pump behind `io.drive`.
+    pub fn with_io(
+        algorithm: AlgorithmId,
+        controllers: &ControllerConfig,
+        nominal: &PlantParams,
+        reference: ReferenceSpec,
+        config: ControllerNodeConfig,
+        seed: u64,
+        io: ControllerIo,
     ) -> Result<Self, ControlError> {
         crate::error::require_positive(
             "node",
@@ -216,16 +269,36 @@ impl ControllerNode {
         config.safety.check_reference_span(lo, hi)?;
         let recipe = AlgorithmRecipe { algorithm, controllers: controllers.clone(), nominal: nominal.clone(), seed };
         let period_s = 1.0 / config.rate_hz;
+        let period_us = (period_s * 1e6).round() as u64;
+        let mut supervisor = Supervisor::with_period(config.safety.clone(), config.arm, period_s)?;
+        let drive = match &io.drive {
+            DriveSpec::Native => DriveLink::Native,
+            DriveSpec::Cia402(drive) => {
+                if config.lockstep {
+                    return Err(ControlError::Config(
+                        "lock-step is the native protocol's: a CiA 402 drive runs on the controller's SYNC in real time"
+                            .into(),
+                    ));
+                }
+                check_identifiers(&config.ids, &io.sensors, drive)?;
+                let master = Cia402Master::new(drive.clone(), period_us).map_err(|e| ControlError::Config(e.to_string()))?;
+                // nothing runs until the drive reports operation enabled
+                supervisor.on_plant_state(NodeState::Init);
+                DriveLink::cia402(master, period_us)
+            }
+        };
         Ok(Self {
+            drive,
             controller: AnyController::new(algorithm, controllers, nominal, seed)?,
             recipe,
             reference,
             soft_start: None,
-            supervisor: Supervisor::with_period(config.safety.clone(), config.arm, period_s)?,
+            supervisor,
             k_dr: nominal.k_dr_rad_s_per_v,
             tx: E2eSender::new(config.ids.clone()),
             rx: E2eReceiver::with_config(config.ids.clone(), config.e2e.clone()),
-            period_us: (period_s * 1e6).round() as u64,
+            sensor_rx: io.sensors.decoder(),
+            period_us,
             status: StatusReporter::new(NodeId::Controller, fault::INVALID_FRAMES),
             events: EventQueue::new(EVENT_CAPACITY),
             next_status_us: 0,
@@ -311,18 +384,39 @@ impl ControllerNode {
     /// Zero speed with `Enable` = 0: what every state but armed sends.
     fn zero_command(&mut self, out: &mut Vec<CanFrame>) {
         self.held = PumpCommand { speed_rad_s: 0.0, enable: false };
-        // a zero command always encodes
-        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
+        self.repeat_held(out);
+    }
+
+    /// A frame not used: the last command stands for this period (it encoded before, so it
+    /// encodes again; a zero command always encodes).
+    fn repeat_held(&mut self, out: &mut Vec<CanFrame>) {
+        if self.drive.is_canopen() {
+            self.drive.command(self.held.speed_rad_s, self.held.enable, out);
+        } else if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
             out.push(frame);
         }
     }
 
-    /// A frame not used: the last command stands for this period (it encoded before, so it
-    /// encodes again).
-    fn repeat_held(&mut self, out: &mut Vec<CanFrame>) {
-        if let Ok(frame) = self.tx.encode(&Message::PumpCommand(self.held)) {
-            out.push(frame);
+    /// The drive's events into the supervisor and the supervisor's state into the drive.
+    fn follow_drive(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if self.drive.is_canopen() {
+            self.drive.follow(&mut self.supervisor, now_us, out);
+            self.follow_supervisor();
+            if self.drive.failure().is_some() {
+                self.finished = true;
+            }
         }
+    }
+
+    /// Why the run cannot go on, if so: a CiA 402 drive's start-up failed (the error names the
+    /// step, the object and the SDO abort code).
+    pub fn fatal_error(&self) -> Option<&str> {
+        self.drive.failure()
+    }
+
+    /// The CiA 402 master, when the pump is a CANopen drive.
+    pub fn drive_master(&self) -> Option<&Cia402Master> {
+        self.drive.master()
     }
 
     fn send_status(&mut self, out: &mut Vec<CanFrame>) {
@@ -410,7 +504,11 @@ impl ControllerNode {
             return;
         };
         self.held = PumpCommand { speed_rad_s, enable: true };
-        self.push(Message::PumpCommand(self.held), out);
+        if self.drive.is_canopen() {
+            self.repeat_held(out);
+        } else {
+            self.push(Message::PumpCommand(self.held), out);
+        }
         self.stats.steps += 1;
         self.last_used_us = Some(now_us);
         self.control_time_us += dt_us;
@@ -425,6 +523,74 @@ impl ControllerNode {
             if self.control_time_s() >= d - 1e-9 {
                 self.finished = true;
                 self.zero_command(out);
+            }
+        }
+    }
+
+    /// One received frame, by whom it is for.
+    fn take_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
+        // `RigCommand`, the plant's `Status`, the drive's frames and the sensor map's messages
+        // are for the controller; an unknown standard identifier is an invalid frame (on a
+        // CANopen bus, where other nodes talk, it is someone else's); `Sync` and the rest of
+        // the native protocol are someone else's.
+        let kind = frame.standard_id().and_then(|id| self.config.ids.kind_of(id));
+        match kind {
+            Some(MessageKind::RigCommand) => return self.on_rig_frame(frame),
+            Some(MessageKind::StatusPlant) => return self.on_plant_status(frame),
+            _ => {}
+        }
+        if self.drive.on_frame(now_us, frame, out) {
+            return;
+        }
+        if let Some(decoded) = self.sensor_rx.on_frame(now_us, frame) {
+            return self.on_sensor_frame(now_us, decoded, out);
+        }
+        if kind.is_none() && !frame.is_extended() && !self.drive.is_canopen() {
+            self.stats.frames[FrameClass::UnknownId.index()] += 1;
+            self.status.raise(fault::INVALID_FRAMES);
+            self.events.push(NodeEvent::InvalidFrame(FrameClass::UnknownId));
+        }
+    }
+
+    /// The plant's `Status`: a fault trips, a safe stop holds.
+    fn on_plant_status(&mut self, frame: &CanFrame) {
+        match self.rx.check(frame) {
+            Ok(checked) => {
+                if let Message::Status(s) = checked.message {
+                    if s.node == NodeId::Plant {
+                        self.supervisor.on_plant_state(s.state);
+                        self.follow_supervisor();
+                    }
+                }
+            }
+            Err(e) => {
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(FrameClass::of(&Err(e))));
+            }
+        }
+    }
+
+    /// A frame of the sensor map, checked: a complete sample is judged and answered.
+    fn on_sensor_frame(&mut self, now_us: u64, decoded: ehps_sensor_map::Decoded, out: &mut Vec<CanFrame>) {
+        match decoded {
+            Ok(update) => {
+                self.stats.frames[update.class().index()] += 1;
+                if let Some(sample) = self.sensor_rx.take_sample() {
+                    self.next_timeout_us = Some(now_us + self.watchdog_us());
+                    self.next_idle_us = now_us + self.period_us;
+                    self.on_sensors(now_us, sample.sensors, sample.lost_frames, out);
+                }
+            }
+            Err(rejected) => {
+                self.stats.frames[rejected.class.index()] += 1;
+                if rejected.class == FrameClass::WrongSequence {
+                    // not used, and not answered: the genuine frame of the period is (a command
+                    // for a stale frame would advance a lock-step plant once more)
+                    self.supervisor.on_wrong_sequence();
+                    self.follow_supervisor();
+                }
+                self.status.raise(fault::INVALID_FRAMES);
+                self.events.push(NodeEvent::InvalidFrame(rejected.class));
             }
         }
     }
@@ -460,46 +626,25 @@ impl Node for ControllerNode {
         if self.finished {
             return;
         }
-        // `Sensors`, `RigCommand` and the plant's `Status` are for the controller; an unknown
-        // identifier is an invalid frame; `Sync` and the rest are someone else's.
-        let kind = self.config.ids.kind_of(frame.id());
-        match kind {
-            Some(MessageKind::Sensors | MessageKind::StatusPlant) | None => {}
-            Some(MessageKind::RigCommand) => return self.on_rig_frame(frame),
-            Some(_) => return,
-        }
-        let result = self.rx.check(frame);
-        let class = FrameClass::of(&result);
-        if matches!(kind, Some(MessageKind::Sensors) | None) {
-            self.stats.frames[class.index()] += 1;
-        }
-        match result {
-            Ok(checked) => match checked.message {
-                Message::Sensors(s) => {
-                    self.next_timeout_us = Some(now_us + self.watchdog_us());
-                    self.next_idle_us = now_us + self.period_us;
-                    self.on_sensors(now_us, s, checked.lost_frames, out);
-                }
-                Message::Status(s) if s.node == NodeId::Plant => {
-                    self.supervisor.on_plant_state(s.state);
-                    self.follow_supervisor();
-                }
-                _ => {}
-            },
-            Err(e) => {
-                if matches!(kind, Some(MessageKind::Sensors)) && matches!(e, ProtocolError::WrongSequence { .. }) {
-                    // not used, and not answered: the genuine frame of the period is (a command
-                    // for a stale frame would advance a lock-step plant once more)
-                    self.supervisor.on_wrong_sequence();
-                    self.follow_supervisor();
-                }
-                self.status.raise(fault::INVALID_FRAMES);
-                self.events.push(NodeEvent::InvalidFrame(class));
-            }
-        }
+        self.take_frame(now_us, frame, out);
+        self.follow_drive(now_us, out);
     }
 
     fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if self.finished {
+            return;
+        }
+        self.drive.on_timer(now_us, out);
+        self.follow_drive(now_us, out);
+        while self.sensor_rx.poll(now_us).is_some() {
+            // one of the map's messages is missing: as the watchdog, it trips when armed
+            self.stats.timeouts += 1;
+            self.supervisor.on_sensors_timeout();
+            self.status.raise(fault::SENSORS_TIMEOUT);
+            self.last_used_us = None;
+            self.follow_supervisor();
+            self.zero_command(out);
+        }
         if let Some(deadline) = self.next_timeout_us {
             if now_us >= deadline {
                 self.stats.timeouts += 1;
@@ -534,6 +679,9 @@ impl Node for ControllerNode {
         if let Some(t) = self.next_timeout_us {
             next = next.min(t);
         }
+        if let Some(t) = self.drive.next_deadline_us() {
+            next = next.min(t);
+        }
         Some(next)
     }
 
@@ -541,7 +689,7 @@ impl Node for ControllerNode {
         self.finished
     }
 
-    fn on_shutdown(&mut self, _now_us: u64, out: &mut Vec<CanFrame>) {
+    fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if self.status.set_state(NodeState::SafeStop, &mut self.events) {
             self.next_status_us = 0;
         }
@@ -549,6 +697,7 @@ impl Node for ControllerNode {
             // a finished run has sent its zero command already
             self.zero_command(out);
         }
+        self.drive.stop(now_us, out);
         self.send_status(out);
     }
 
@@ -560,6 +709,40 @@ impl Node for ControllerNode {
     fn poll_event(&mut self) -> Option<NodeEvent<ControlStep>> {
         self.events.pop()
     }
+}
+
+/// On a CANopen bus the native frames the controller sends and reads must not take a CANopen
+/// identifier of the drive or the master (a diagnostics frame on the drive's RPDO would command
+/// it), nor may the sensor map's messages.
+fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> Result<(), ControlError> {
+    let mut canopen = ehps_canopen::cob::cob_ids_of_node(drive.node_id);
+    canopen.extend([0x000, 0x080, 0x700 + u32::from(drive.master_node_id)]);
+    let native = [
+        ("status_controller", ids.status_controller),
+        ("controller_diag", ids.controller_diag),
+        ("controller_diag_outer_gains", ids.controller_diag_outer_gains),
+        ("controller_diag_inner_gains", ids.controller_diag_inner_gains),
+        ("rig_command", ids.rig_command),
+        ("status_plant", ids.status_plant),
+    ];
+    for (name, id) in native {
+        if canopen.contains(&u32::from(id)) {
+            return Err(ControlError::Config(format!(
+                "[ids] {name} = 0x{id:03X} is a CANopen identifier of drive node {} or master node {}: \
+                 move it in [ids] or choose other node ids in the drive configuration",
+                drive.node_id, drive.master_node_id
+            )));
+        }
+    }
+    for m in sensors.messages() {
+        if !m.extended && canopen.contains(&m.id) {
+            return Err(ControlError::Config(format!(
+                "sensor message {} at 0x{:03X} is a CANopen identifier of drive node {} or master node {}",
+                m.name, m.id, drive.node_id, drive.master_node_id
+            )));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -860,7 +1043,7 @@ mod tests {
         for k in 0..100u64 {
             n.on_frame(k * 1000, &sensors(&mut tx, 0.25), &mut out);
         }
-        let diag = out.iter().filter(|f| f.id() == CanIds::default().controller_diag).count();
+        let diag = out.iter().filter(|f| f.standard_id() == Some(CanIds::default().controller_diag)).count();
         assert_eq!(diag, 5, "every 20 ms at 1 kHz over 100 ms");
     }
 }

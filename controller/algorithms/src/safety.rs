@@ -242,6 +242,11 @@ impl Supervisor {
         self.mode
     }
 
+    /// An arm request waits (an operator's or `--arm`).
+    pub fn arm_requested(&self) -> bool {
+        self.arm_requested
+    }
+
     /// Frames not used because they were implausible.
     pub fn implausible_frames(&self) -> u64 {
         self.implausible_frames

@@ -18,6 +18,7 @@
 mod error;
 mod integrator;
 mod model;
+pub mod canopen_rig;
 pub mod node;
 pub mod open_loop;
 mod params;

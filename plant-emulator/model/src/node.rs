@@ -346,7 +346,7 @@ impl Node for PlantNode {
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
         // Commands (and the operator's `RigCommand`) are for the plant; other frames on the bus
         // (its own, diagnostics, the controller's status) are someone else's.
-        let kind = self.config.ids.kind_of(frame.id());
+        let kind = frame.standard_id().and_then(|id| self.config.ids.kind_of(id));
         if kind == Some(MessageKind::RigCommand) {
             return self.on_rig_frame(frame);
         }
@@ -474,7 +474,7 @@ mod tests {
     }
 
     fn sensors_in(out: &[CanFrame]) -> usize {
-        out.iter().filter(|f| f.id() == CanIds::default().sensors).count()
+        out.iter().filter(|f| f.standard_id() == Some(CanIds::default().sensors)).count()
     }
 
     #[test]
@@ -552,12 +552,12 @@ mod tests {
         let mut out = Vec::new();
         n.on_timer(0, &mut out);
         n.on_frame(10, &command(&mut tx, 100.0), &mut out);
-        let sent = *out.iter().rev().find(|f| f.id() == CanIds::default().sensors).unwrap();
+        let sent = *out.iter().rev().find(|f| f.standard_id() == Some(CanIds::default().sensors)).unwrap();
         out.clear();
         let t0 = 10 + 50_000;
         n.on_timer(t0, &mut out);
         assert_eq!(sensors_in(&out), 1, "the same period again");
-        let again = out.iter().find(|f| f.id() == CanIds::default().sensors).unwrap();
+        let again = out.iter().find(|f| f.standard_id() == Some(CanIds::default().sensors)).unwrap();
         assert_eq!(*again, sent, "byte for byte, so that a receiver that had it rejects the copy");
         assert_eq!(n.state(), NodeState::Running);
         n.on_timer(t0 + 50_000, &mut out);

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
+use ehps_algorithms::node::{ControllerIo, ControllerNode, ControllerNodeConfig, DriveSpec};
 use ehps_cli::{load_or_default, read_input, usage, AlgorithmArg};
 use ehps_plant_model::PlantParams;
 use ehps_protocol::{CanIds, E2eReceiver, FrameClass};
@@ -15,6 +15,8 @@ use crate::simulate::{load_gains, load_scenario};
 pub struct RunArgs {
     #[command(flatten)]
     bus: ehps_cli::bus::BusArgs,
+    #[command(flatten)]
+    drive: ehps_cli::drive::DriveArgs,
     /// Algorithm to run.
     #[arg(long, value_enum)]
     algorithm: AlgorithmArg,
@@ -60,17 +62,32 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     config.arm |= args.arm;
     config.lockstep |= args.lockstep;
-    let mut node =
-        ControllerNode::new(algorithm, &controllers, &nominal, scenario.reference, config.clone(), scenario.seed)
-            .map_err(usage)?;
+    let native = ControllerIo::native(&config).map_err(usage)?;
+    let sensors = args.drive.sensor_map(|| Ok(native.sensors))?;
+    let drive = args.drive.drive_config()?.map_or(DriveSpec::Native, DriveSpec::Cia402);
+    let io = ControllerIo { sensors, drive };
+    let mut node = ControllerNode::with_io(
+        algorithm,
+        &controllers,
+        &nominal,
+        scenario.reference,
+        config.clone(),
+        scenario.seed,
+        io,
+    )
+    .map_err(usage)?;
     tracing::info!(
         algorithm = algorithm.name(),
         rate_hz = config.rate_hz,
         lockstep = config.lockstep,
         arm = config.arm,
+        drive = ?args.drive.drive,
         "controller (disabled until armed)"
     );
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
+    if let Some(failure) = node.fatal_error() {
+        anyhow::bail!("the drive's start-up failed: {failure}");
+    }
     let s = node.stats();
     let q = |p| report.reaction.quantile_us(p).unwrap_or(f64::NAN);
     tracing::info!(

@@ -1,0 +1,329 @@
+//! The controller as CANopen master of the emulated CiA 402 rig, on a virtual clock: both nodes as
+//! they run on the bus (the same `Node` calls the runner makes), frames passed between them at
+//! once, deterministic. The paper's scenario with the rig's DBC-mapped sensors, and every case of
+//! the drive's safety: boot-up wait, a mode the drive refuses, heartbeat loss either way, EMCY,
+//! fault reset by `RigCommand`, a boot-up mid-run, a sensor message missing.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::VecDeque;
+use std::path::PathBuf;
+
+use ehps_algorithms::node::{ControlStep, ControllerIo, ControllerNode, ControllerNodeConfig, DriveSpec};
+use ehps_algorithms::safety::Mode;
+use ehps_algorithms::scenario::ReferenceSpec;
+use ehps_algorithms::{ControllerConfig, Internals};
+use ehps_canopen::config::DriveConfig;
+use ehps_canopen::drive::EmulatedDrive;
+use ehps_canopen::DriveState;
+use ehps_plant_model::canopen_rig::CanopenRigNode;
+use ehps_plant_model::node::PlantNodeConfig;
+use ehps_plant_model::{Model, Plant, PlantParams};
+use ehps_protocol::{
+    AlgorithmId, CanFrame, CanIds, E2eSender, Message, Node, NodeEvent, RigCommand, RigCommandKind, TripCause,
+};
+use ehps_sensor_map::SensorMap;
+
+fn repo(path: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..").join(path)
+}
+
+fn rig_map() -> SensorMap {
+    SensorMap::load(&repo("config/sensor-map-rig.toml")).unwrap()
+}
+
+/// Which frames reach the other side.
+type Filter = Box<dyn FnMut(&CanFrame) -> bool>;
+
+/// Both nodes on one virtual bus.
+struct Bench {
+    ctrl: ControllerNode,
+    rig: CanopenRigNode,
+    now_us: u64,
+    /// When the rig is switched on (its first timer), µs.
+    rig_on_us: u64,
+    to_ctrl: VecDeque<CanFrame>,
+    to_rig: VecDeque<CanFrame>,
+    ctrl_out: Filter,
+    rig_out: Filter,
+    steps: Vec<ControlStep>,
+    /// Every frame on the bus, with its time.
+    log: Vec<(u64, CanFrame)>,
+}
+
+impl Bench {
+    fn new(ctrl: ControllerNode, rig: CanopenRigNode) -> Self {
+        Self {
+            ctrl,
+            rig,
+            now_us: 0,
+            rig_on_us: 0,
+            to_ctrl: VecDeque::new(),
+            to_rig: VecDeque::new(),
+            ctrl_out: Box::new(|_| true),
+            rig_out: Box::new(|_| true),
+            steps: Vec::new(),
+            log: Vec::new(),
+        }
+    }
+
+    fn route_from_ctrl(&mut self, out: &mut Vec<CanFrame>) {
+        for f in out.drain(..) {
+            self.log.push((self.now_us, f));
+            if (self.ctrl_out)(&f) {
+                self.to_rig.push_back(f);
+            }
+        }
+        while let Some(e) = self.ctrl.poll_event() {
+            if let NodeEvent::Step(s) = e {
+                self.steps.push(s);
+            }
+        }
+    }
+
+    fn route_from_rig(&mut self, out: &mut Vec<CanFrame>) {
+        for f in out.drain(..) {
+            self.log.push((self.now_us, f));
+            if (self.rig_out)(&f) {
+                self.to_ctrl.push_back(f);
+            }
+        }
+        while self.rig.poll_event().is_some() {}
+    }
+
+    fn rig_is_on(&self) -> bool {
+        self.now_us >= self.rig_on_us
+    }
+
+    fn deliver(&mut self) {
+        let mut out = Vec::new();
+        loop {
+            if let Some(f) = self.to_rig.pop_front() {
+                if self.rig_is_on() {
+                    self.rig.on_frame(self.now_us, &f, &mut out);
+                    self.route_from_rig(&mut out);
+                }
+            } else if let Some(f) = self.to_ctrl.pop_front() {
+                self.ctrl.on_frame(self.now_us, &f, &mut out);
+                self.route_from_ctrl(&mut out);
+            } else {
+                break;
+            }
+        }
+    }
+
+    /// Runs the bus for `duration_s` of virtual time (or until the controller is finished).
+    fn run_for(&mut self, duration_s: f64) {
+        let end = self.now_us + (duration_s * 1e6).round() as u64;
+        let mut out = Vec::new();
+        while !self.ctrl.finished() {
+            self.deliver();
+            let ctrl_next = self.ctrl.next_deadline_us().unwrap_or(u64::MAX);
+            let rig_next =
+                if self.rig_is_on() { self.rig.next_deadline_us().unwrap_or(u64::MAX) } else { self.rig_on_us };
+            let next = ctrl_next.min(rig_next).max(self.now_us);
+            if next > end {
+                self.now_us = end;
+                break;
+            }
+            self.now_us = next;
+            if ctrl_next <= self.now_us {
+                self.ctrl.on_timer(self.now_us, &mut out);
+                self.route_from_ctrl(&mut out);
+            }
+            if self.rig_is_on() && self.rig.next_deadline_us().is_some_and(|t| t <= self.now_us) {
+                self.rig.on_timer(self.now_us, &mut out);
+                self.route_from_rig(&mut out);
+            }
+        }
+    }
+
+    /// Runs until `done` holds (checked after each event), at most `limit_s`; the time it took.
+    fn run_until(&mut self, limit_s: f64, mut done: impl FnMut(&Self) -> bool) -> Option<f64> {
+        let start = self.now_us;
+        let end = start + (limit_s * 1e6) as u64;
+        while self.now_us < end {
+            self.run_for(1e-4);
+            if done(self) {
+                return Some((self.now_us - start) as f64 * 1e-6);
+            }
+        }
+        None
+    }
+
+    fn rig_command(&mut self, tx: &mut E2eSender, command: RigCommandKind) {
+        let f = tx.encode(&Message::RigCommand(RigCommand { command })).unwrap();
+        self.to_ctrl.push_back(f);
+        self.deliver();
+    }
+}
+
+fn drive_config() -> DriveConfig {
+    DriveConfig::default()
+}
+
+fn controller(algorithm: AlgorithmId, drive: DriveConfig, map: SensorMap, duration_s: Option<f64>) -> ControllerNode {
+    let config = ControllerNodeConfig { duration_s, arm: true, ..ControllerNodeConfig::default() };
+    let io = ControllerIo { sensors: map, drive: DriveSpec::Cia402(drive) };
+    ControllerNode::with_io(
+        algorithm,
+        &ControllerConfig::default(),
+        &PlantParams::default(),
+        ReferenceSpec::default(),
+        config,
+        1,
+        io,
+    )
+    .unwrap()
+}
+
+fn rig(drive: &DriveConfig, map: &SensorMap) -> CanopenRigNode {
+    let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+    let emulated = EmulatedDrive::new(drive.node_id, drive.velocity_units_per_rad_s).unwrap();
+    CanopenRigNode::new(plant, PlantNodeConfig::default(), emulated, map).unwrap()
+}
+
+fn bench(algorithm: AlgorithmId, duration_s: Option<f64>) -> Bench {
+    let (d, m) = (drive_config(), rig_map());
+    Bench::new(controller(algorithm, d.clone(), m.clone(), duration_s), rig(&d, &m))
+}
+
+fn armed(b: &Bench) -> bool {
+    b.ctrl.mode() == Mode::Armed
+}
+
+fn faulted(b: &Bench) -> bool {
+    matches!(b.rig.drive().drive_state(), DriveState::Fault | DriveState::FaultReactionActive)
+}
+
+fn tripped(b: &Bench) -> Option<TripCause> {
+    match b.ctrl.mode() {
+        Mode::Tripped(cause) => Some(cause),
+        _ => None,
+    }
+}
+
+#[test]
+fn the_cia402_loop_with_dbc_mapped_sensors_tracks_within_the_1khz_bounds() {
+    let mut b = bench(AlgorithmId::Proposed, Some(6.0));
+    b.run_for(30.0);
+    assert!(b.ctrl.finished(), "6 s of control time within 30 s: {:?}", b.ctrl.mode());
+    assert_eq!(b.ctrl.fatal_error(), None);
+    assert_eq!(b.steps.len(), 6000, "one step per SYNC at 1 kHz");
+    let after_2s = b.steps.iter().filter(|s| s.t_s >= 2.0);
+    let max_after_2s = after_2s.map(|s| s.output.error_m().abs()).fold(0.0, f64::max);
+    let max = b.steps.iter().map(|s| s.output.error_m().abs()).fold(0.0, f64::max);
+    let rms = (b.steps.iter().map(|s| s.output.error_m().powi(2)).sum::<f64>() / b.steps.len() as f64).sqrt();
+    eprintln!(
+        "CiA 402 loop, proposed, 1 kHz, rig sensors: RMS {:.3} mm, max |e| {:.3} mm, after 2 s {:.3} mm",
+        rms * 1e3,
+        max * 1e3,
+        max_after_2s * 1e3
+    );
+    // the 1 kHz study with quantised sensors: proposed 0.101 / 1.580 / 0.247 mm
+    assert!(max_after_2s < 0.5e-3, "max |e| after 2 s = {:.3} mm", max_after_2s * 1e3);
+    assert!(max < 3e-3 && rms < 0.5e-3, "max |e| = {:.3} mm, RMS {:.3} mm", max * 1e3, rms * 1e3);
+    // the pump turned as commanded: the drive's velocity actual followed the RPDOs
+    assert!(b.rig.stats().commands > 5000);
+    // the run ended with target zero: the pump stands still
+    b.run_for(0.2);
+    assert_eq!(b.rig.speed_rad_s(), 0.0);
+}
+
+#[test]
+fn the_master_waits_for_the_drives_boot_up_and_says_so_when_it_never_comes() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    b.rig_on_us = 1_500_000;
+    assert!(b.run_until(5.0, armed).is_some_and(|t| t > 1.5), "armed after the late boot-up");
+    let mut late = bench(AlgorithmId::Pid, None);
+    late.rig_on_us = u64::MAX;
+    late.run_for(10.0);
+    let error = late.ctrl.fatal_error().unwrap();
+    assert!(error.contains("boot"), "{error}");
+    assert!(late.ctrl.finished());
+}
+
+#[test]
+fn a_write_the_drive_refuses_is_an_error_naming_the_object_and_the_abort_code() {
+    let (mut d, m) = (drive_config(), rig_map());
+    // the vendor list writes an operation mode the drive does not have
+    d.sdo = toml::from_str::<DriveConfig>("[[sdo]]\nindex = 0x6060\nsub = 0\nvalue = 7\nsize = 1\n").unwrap().sdo;
+    let mut b = Bench::new(controller(AlgorithmId::Pid, d.clone(), m.clone(), None), rig(&d, &m));
+    b.run_for(5.0);
+    let error = b.ctrl.fatal_error().unwrap();
+    assert!(error.contains("6060") && error.contains("06090030"), "{error}");
+}
+
+#[test]
+fn a_lost_master_heartbeat_faults_the_drive_within_its_timeout_and_a_period() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    b.run_for(0.5);
+    assert!(b.rig.speed_rad_s() != 0.0);
+    b.ctrl_out = Box::new(|_| false);
+    let timeout_s = drive_config().heartbeat_timeout_s;
+    let took = b.run_until(2.0, faulted).unwrap();
+    assert!(took <= timeout_s + 1e-3 + 1e-4, "faulted {took:.4} s after the last frame");
+    b.run_for(0.2);
+    assert_eq!(b.rig.speed_rad_s(), 0.0, "the pump ramped down");
+}
+
+#[test]
+fn a_lost_drive_heartbeat_trips_the_controller_within_its_timeout_and_a_period() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    let heartbeat = 0x700 + u32::from(drive_config().node_id);
+    b.rig_out = Box::new(move |f| f.id() != heartbeat || f.is_extended());
+    let timeout_s = drive_config().drive_heartbeat_timeout_s;
+    let took = b.run_until(2.0, |b| tripped(b).is_some()).unwrap();
+    assert_eq!(tripped(&b), Some(TripCause::DriveHeartbeatLost));
+    // the drive's heartbeat period plus the consumer's timeout, plus a control period
+    let bound = timeout_s + drive_config().heartbeat_producer_s + 1e-3;
+    assert!(took <= bound, "tripped {took:.4} s after the heartbeat was cut (bound {bound} s)");
+}
+
+#[test]
+fn an_emcy_trips_and_a_rig_command_reset_and_arm_bring_the_drive_back() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    let mut out = Vec::new();
+    b.rig.drive_mut().inject_fault(0x2310, b.now_us, &mut out);
+    b.route_from_rig(&mut out);
+    assert!(b.run_until(0.1, |b| tripped(b).is_some()).is_some());
+    assert_eq!(tripped(&b), Some(TripCause::DriveEmergency));
+    b.run_for(0.5);
+    assert_eq!(tripped(&b), Some(TripCause::DriveEmergency), "latched");
+    let mut tx = E2eSender::new(CanIds::default());
+    b.rig_command(&mut tx, RigCommandKind::Reset);
+    b.run_for(0.2);
+    assert!(!faulted(&b), "the fault-reset edge cleared the drive's fault");
+    assert_eq!(b.ctrl.mode(), Mode::Disabled, "a reset never arms");
+    b.rig_command(&mut tx, RigCommandKind::Arm);
+    assert!(b.run_until(2.0, armed).is_some(), "re-enabled and armed: {:?}", b.ctrl.mode());
+    assert_eq!(b.rig.drive().drive_state(), DriveState::OperationEnabled);
+}
+
+#[test]
+fn a_boot_up_mid_run_trips_and_the_next_arm_reconfigures_the_drive() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    let mut out = Vec::new();
+    b.rig.drive_mut().power_cycle(b.now_us, &mut out);
+    b.route_from_rig(&mut out);
+    assert!(b.run_until(0.1, |b| tripped(b).is_some()).is_some());
+    assert_eq!(tripped(&b), Some(TripCause::DriveRebooted));
+    let mut tx = E2eSender::new(CanIds::default());
+    b.rig_command(&mut tx, RigCommandKind::Reset);
+    b.rig_command(&mut tx, RigCommandKind::Arm);
+    assert!(b.run_until(5.0, armed).is_some(), "reconfigured and armed: {:?}", b.ctrl.mode());
+}
+
+#[test]
+fn a_missing_sensor_message_trips_after_its_timeout() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    let pressures = 0x18FF_5002;
+    b.rig_out = Box::new(move |f| !(f.is_extended() && f.id() == pressures));
+    let took = b.run_until(1.0, |b| tripped(b).is_some()).unwrap();
+    assert_eq!(tripped(&b), Some(TripCause::SensorsTimeout));
+    assert!(took <= 0.01 + 1e-3, "tripped {took:.4} s after the pressures stopped");
+}
