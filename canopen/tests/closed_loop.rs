@@ -390,6 +390,31 @@ fn stop_disables_then_sends_the_nmt_command_and_enable_comes_back_without_reconf
 }
 
 #[test]
+fn stop_now_leaves_operation_and_stops_the_drive_in_one_call_in_both_modes() {
+    // a master that goes away (the end of a run) has no later SYNC: the whole stop is one batch
+    for cfg in [DriveConfig::default(), csv()] {
+        let mut rig = Rig::standard(cfg.clone());
+        rig.running();
+        rig.target = 30.0;
+        rig.run(20_000);
+        let mut out = Vec::new();
+        rig.master.stop_now(rig.now, &mut out);
+        assert_eq!(rig.master.phase(), MasterPhase::Stopped);
+        // only the drive hears the batch: nothing more from the master
+        for f in &out {
+            rig.drive.on_frame(rig.now, f, &mut Vec::new());
+        }
+        assert_eq!(rig.drive.od().get(0x60FF, 0), 0, "{:?}: target 0", cfg.mode);
+        assert_eq!(
+            (rig.drive.drive_state(), rig.drive.nmt_state()),
+            (DriveState::SwitchedOn, Some(NmtState::Stopped)),
+            "{:?}",
+            cfg.mode
+        );
+    }
+}
+
+#[test]
 fn sdo_timeouts_are_retried_then_reported_with_0x05040000() {
     let mut rig = Rig::standard(DriveConfig::default());
     let mut dropped = false;

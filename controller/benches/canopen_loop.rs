@@ -29,7 +29,7 @@ use ehps_sensor_map::SensorMap;
 fn report(what: &str, h: &LatencyHistogram) {
     let q = |p| h.quantile_us(p).unwrap_or(f64::NAN);
     println!(
-        "{what:<44} n = {:>6}  p50 {:>6.0} µs  p99 {:>6.0} µs  max {:>8.1} µs",
+        "{what:<50} n = {:>6}  p50 {:>6.0} µs  p99 {:>6.0} µs  max {:>8.1} µs",
         h.count(),
         q(0.5),
         q(0.99),
@@ -78,17 +78,18 @@ fn plant() -> Plant {
     Plant::new(Model::new(PlantParams::default()).unwrap_or_else(|e| panic!("{e}")))
 }
 
-/// What the observer saw: the latency histogram (after `skip` answered periods) and frame
-/// counts over the measured span.
+/// What the observer saw: the latency histogram (after `skip` answered periods), the measured
+/// span, and the worst-case bits of the loop's own frames and of all frames over it.
 async fn observe(
     mut bus: impl Transport,
     periods: u64,
     is_start: impl Fn(&CanFrame) -> bool,
     is_answer: impl Fn(&CanFrame) -> bool,
-) -> (LatencyHistogram, f64, u64) {
+    in_loop: impl Fn(&CanFrame) -> bool,
+) -> (LatencyHistogram, f64, u64, u64) {
     let mut h = LatencyHistogram::default();
     let mut started: Option<Instant> = None;
-    let (mut answered, mut bits) = (0u64, 0u64);
+    let (mut answered, mut bits, mut loop_bits) = (0u64, 0u64, 0u64);
     let mut span_start = None;
     // periods before the loop is armed and tracking (start-up, arming) are not counted
     let skip = 2000;
@@ -98,6 +99,9 @@ async fn observe(
         if answered >= skip {
             span_start.get_or_insert_with(Instant::now);
             bits += u64::from(worst_case_bits(&f));
+            if in_loop(&f) {
+                loop_bits += u64::from(worst_case_bits(&f));
+            }
         }
         if is_start(&f) {
             started = Some(Instant::now());
@@ -111,13 +115,13 @@ async fn observe(
         }
     }
     let span_s = span_start.map_or(f64::NAN, |t| t.elapsed().as_secs_f64());
-    (h, span_s, bits)
+    (h, span_s, loop_bits, bits)
 }
 
 fn load_line(label: &str, bits: u64, span_s: f64) {
     let bit_s = bits as f64 / span_s;
     println!(
-        "{label:<44} {:>8.0} bit/s worst case: {:>5.1} % of 500 kbit/s, {:>5.1} % of 1 Mbit/s",
+        "{label:<50} {:>8.0} bit/s worst case: {:>5.1} % of 500 kbit/s, {:>5.1} % of 1 Mbit/s",
         bit_s,
         bit_s / 5e5 * 100.0,
         bit_s / 1e6 * 100.0
@@ -128,7 +132,12 @@ fn main() {
     let periods = std::env::var("EHPS_BENCH_PERIODS").ok().and_then(|s| s.parse().ok()).unwrap_or(20_000u64);
     let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap_or_else(|e| panic!("{e}"));
     println!("CiA 402 and native loops, proposed algorithm, {periods} periods at 1 kHz, in-process bus");
-    let map = SensorMap::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/sensor-map-rig.toml"))
+    // the rig's map, with message timeouts of a second: this machine stalls for tens of ms now
+    // and then, and a trip latches
+    let config = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config");
+    let read = |f: &str| std::fs::read_to_string(config.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"));
+    let map_text = read("sensor-map-rig.toml").replace("timeout_s = 0.01", "timeout_s = 1.0");
+    let map = SensorMap::parse(&map_text, &read("rig-sensors.dbc"), "config/sensor-map-rig.toml, 1 s timeouts")
         .unwrap_or_else(|e| panic!("{e}"));
 
     // CiA 402, DBC-mapped sensors
@@ -138,21 +147,38 @@ fn main() {
     let (stop_c, rx_c) = tokio::sync::oneshot::channel();
     let (stop_p, rx_p) = tokio::sync::oneshot::channel();
     let emulated = EmulatedDrive::new(drive.node_id, drive.velocity_units_per_rad_s).unwrap_or_else(|e| panic!("{e}"));
-    let rig = CanopenRigNode::new(plant(), PlantNodeConfig { watchdog_periods: 1000, ..PlantNodeConfig::default() }, emulated, &map)
-        .unwrap_or_else(|e| panic!("{e}"));
+    let rig = CanopenRigNode::new(
+        plant(),
+        PlantNodeConfig { watchdog_periods: 1000, ..PlantNodeConfig::default() },
+        emulated,
+        &map,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
     let rpdo = 0x200 + u32::from(drive.node_id);
     let p = spawn(rig, bus.endpoint(), rx_p);
-    let c = spawn(controller(ControllerIo { sensors: map.clone(), drive: DriveSpec::Cia402(drive) }), bus.endpoint(), rx_c);
-    let (h, span_s, bits) = rt.block_on(observe(
+    let c = spawn(
+        controller(ControllerIo { sensors: map.clone(), drive: DriveSpec::Cia402(drive.clone()) }),
+        bus.endpoint(),
+        rx_c,
+    );
+    let tpdo = 0x180 + u32::from(drive.node_id);
+    let sensor_frames = map.clone();
+    let (h, span_s, loop_bits, bits) = rt.block_on(observe(
         observer,
         periods,
         |f| f.standard_id() == Some(0x080) && f.is_empty(),
         |f| !f.is_extended() && f.id() == rpdo,
+        |f| {
+            (f.standard_id() == Some(0x080) && f.is_empty())
+                || (!f.is_extended() && (f.id() == rpdo || f.id() == tpdo))
+                || sensor_frames.is_mine(f)
+        },
     ));
     let _ = (stop_c.send(()), stop_p.send(()));
     let _ = (c.join(), p.join());
     report("CiA 402: SYNC -> RPDO", &h);
-    load_line("CiA 402 loop bus load", bits, span_s);
+    load_line("CiA 402 loop (SYNC, RPDO, TPDO, sensors)", loop_bits, span_s);
+    load_line("CiA 402, all frames (+ status, diag, heartbeats)", bits, span_s);
 
     // native, in the same run
     let ids = CanIds::default();
@@ -160,20 +186,23 @@ fn main() {
     let observer = bus.endpoint();
     let (stop_c, rx_c) = tokio::sync::oneshot::channel();
     let (stop_p, rx_p) = tokio::sync::oneshot::channel();
-    let native_plant = PlantNode::new(plant(), PlantNodeConfig { watchdog_periods: 1000, ..PlantNodeConfig::default() })
-        .unwrap_or_else(|e| panic!("{e}"));
+    let native_plant =
+        PlantNode::new(plant(), PlantNodeConfig { watchdog_periods: 1000, ..PlantNodeConfig::default() })
+            .unwrap_or_else(|e| panic!("{e}"));
     let p = spawn(native_plant, bus.endpoint(), rx_p);
     let io = ControllerIo::native(&ControllerNodeConfig::default()).unwrap_or_else(|e| panic!("{e}"));
     let c = spawn(controller(io), bus.endpoint(), rx_c);
     let (sensors, command) = (ids.sensors, ids.pump_command);
-    let (h, span_s, bits) = rt.block_on(observe(
+    let (h, span_s, loop_bits, bits) = rt.block_on(observe(
         observer,
         periods,
         |f| f.standard_id() == Some(sensors),
         |f| f.standard_id() == Some(command),
+        |f| f.standard_id() == Some(sensors) || f.standard_id() == Some(command),
     ));
     let _ = (stop_c.send(()), stop_p.send(()));
     let _ = (c.join(), p.join());
     report("native: Sensors -> PumpCommand", &h);
-    load_line("native loop bus load", bits, span_s);
+    load_line("native loop (Sensors, PumpCommand)", loop_bits, span_s);
+    load_line("native, all frames (+ status, diag)", bits, span_s);
 }

@@ -82,7 +82,10 @@ async fn probe(mut plant: impl Transport, mut controller: impl Transport + Send 
                 match plant.recv().await {
                     Ok(f) if arming && f.standard_id() == Some(ids.pump_command) => break,
                     // the answer: an enabled command
-                    Ok(f) if f.standard_id() == Some(ids.pump_command) && f.data().get(1).is_some_and(|b| b & 0x10 != 0) => {
+                    Ok(f)
+                        if f.standard_id() == Some(ids.pump_command)
+                            && f.data().get(1).is_some_and(|b| b & 0x10 != 0) =>
+                    {
                         round_trip.record(sent.elapsed().as_nanos() as u64);
                         break;
                     }

@@ -136,12 +136,7 @@ async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
     let counters = Arc::new(GatewayCounters::default());
     let config = GatewayConfig {
         rig: "bench".into(),
-        telemetry: TelemetryConfig {
-            ids: CanIds::default(),
-            bitrate: 1e6,
-            max_rate_hz: None,
-            interface: "inproc".into(),
-        },
+        telemetry: TelemetryConfig::native(CanIds::default(), "inproc").unwrap_or_else(|e| panic!("{e}")),
         queue_capacity: 4096,
     };
     let gateway = {
@@ -178,7 +173,7 @@ async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
     pace(rate_hz, n, &probe, async |seq| {
         let payload = SensorsPayload {
             t_s: 0.0,
-            counter: (seq % 15) as u8,
+            counter: Some((seq % 15) as u8),
             x_m: position_of(seq),
             p1_pa: 30e5,
             p2_pa: 55e5,

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use ehps_cli::bus::BusArgs;
+use ehps_cli::drive::DriveArgs;
 use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
 use ehps_protocol::CanIds;
 use ehps_telemetry::telemetry::TelemetryConfig;
@@ -53,7 +54,8 @@ pub struct TelemetryArgs {
 }
 
 impl TelemetryArgs {
-    /// The gateway's configuration and the Zenoh session's, validated.
+    /// The gateway's configuration and the Zenoh session's, validated: the native rig's sensor
+    /// frames and no CiA 402 drive (`run` puts its `DriveArgs` in afterwards).
     pub fn configs(&self, interface: &str) -> anyhow::Result<(GatewayConfig, zenoh::Config)> {
         ehps_telemetry::gateway::validate_rig(&self.rig).map_err(usage)?;
         let ids: CanIds = load_or_default(self.ids.as_deref(), "CAN ids", toml::from_str)?;
@@ -72,20 +74,27 @@ impl TelemetryArgs {
             connect: self.connect.clone(),
         };
         let zenoh = ehps_telemetry::zconfig::build(&options).map_err(usage)?;
-        let telemetry =
-            TelemetryConfig { ids, bitrate: self.bitrate, max_rate_hz: self.rate, interface: interface.to_string() };
+        let telemetry = TelemetryConfig {
+            bitrate: self.bitrate,
+            max_rate_hz: self.rate,
+            ..TelemetryConfig::native(ids, interface).map_err(usage)?
+        };
         Ok((GatewayConfig { rig: self.rig.clone(), telemetry, queue_capacity: 4096 }, zenoh))
     }
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
-    /// Read every frame on the bus and publish it under ehps/<rig>/ over Zenoh.
+    /// Read every frame on the bus and publish it under ehps/<rig>/ over Zenoh (with `--drive
+    /// cia402`, the drive's state under ehps/<rig>/drive; with `--sensor-map`, the user's sensor
+    /// frames under ehps/<rig>/sensors).
     Run {
         #[command(flatten)]
         bus: BusArgs,
         #[command(flatten)]
         telemetry: TelemetryArgs,
+        #[command(flatten)]
+        drive: DriveArgs,
     },
     /// Plant emulator, controller and gateway together in real time, with telemetry on Zenoh.
     Demo(DemoArgs),
@@ -196,8 +205,24 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn run(bus: &BusArgs, telemetry: &TelemetryArgs) -> anyhow::Result<()> {
-    let (config, zenoh) = telemetry.configs(&bus.bus)?;
+/// The gateway's configuration with the sensor map and the drive of `drive`, validated (a map or
+/// drive configuration that does not load, or a drive identifier that another frame uses, is a
+/// usage error).
+fn run_config(
+    bus: &BusArgs,
+    telemetry: &TelemetryArgs,
+    drive: &DriveArgs,
+) -> anyhow::Result<(GatewayConfig, zenoh::Config)> {
+    let (mut config, zenoh) = telemetry.configs(&bus.bus)?;
+    let native = config.telemetry.sensor_map.clone();
+    config.telemetry.sensor_map = drive.sensor_map(|| Ok(native))?;
+    config.telemetry.drive = drive.drive_config()?;
+    config.telemetry.validate().map_err(usage)?;
+    Ok((config, zenoh))
+}
+
+fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::Result<()> {
+    let (config, zenoh) = run_config(bus, telemetry, drive)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -206,7 +231,14 @@ fn run(bus: &BusArgs, telemetry: &TelemetryArgs) -> anyhow::Result<()> {
     runtime.block_on(async {
         let mut transport = bus.open(false)?;
         let session = zenoh::open(zenoh).await.map_err(|e| usage(format!("zenoh: {e}")))?;
-        tracing::info!(bus = %bus.bus, rig = %config.rig, "gateway publishing under ehps/{}/", config.rig);
+        tracing::info!(
+            bus = %bus.bus,
+            rig = %config.rig,
+            sensor_map = %config.telemetry.sensor_map.origin(),
+            drive_node = ?config.telemetry.drive.as_ref().map(|d| d.node_id),
+            "gateway publishing under ehps/{}/",
+            config.rig
+        );
         let counters = Arc::new(GatewayCounters::default());
         run_gateway(&mut transport, &session, config, counters.clone(), ehps_cli::bus::shutdown_signal()).await?;
         transport.flush()?;
@@ -225,7 +257,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     cli.common.init_logging();
     let result = match &cli.command {
-        Command::Run { bus, telemetry } => run(bus, telemetry),
+        Command::Run { bus, telemetry, drive } => run(bus, telemetry, drive),
         Command::Demo(args) => demo(&cli.common, args),
         Command::Soak(args) => soak(&cli.common, args),
     };
@@ -234,9 +266,72 @@ fn main() -> ExitCode {
 
 #[cfg(test)]
 mod tests {
+    use clap::Parser;
+
+    use super::{run_config, Cli, Command};
+
     #[test]
     fn cli_definition_is_consistent() {
         use clap::CommandFactory;
         super::Cli::command().debug_assert();
+    }
+
+    fn run_args(extra: &[&str]) -> Command {
+        let args = ["gateway", "run", "--bus", "vcan0"].iter().chain(extra).copied();
+        Cli::try_parse_from(args).unwrap_or_else(|e| panic!("{e}")).command
+    }
+
+    fn config_of(extra: &[&str]) -> anyhow::Result<ehps_telemetry::GatewayConfig> {
+        let Command::Run { bus, telemetry, drive } = run_args(extra) else { panic!("not run") };
+        run_config(&bus, &telemetry, &drive).map(|(config, _)| config)
+    }
+
+    fn is_usage(e: &anyhow::Error) -> bool {
+        e.chain().any(|c| c.downcast_ref::<ehps_cli::UsageError>().is_some())
+    }
+
+    fn config_dir() -> std::path::PathBuf {
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config")
+    }
+
+    #[test]
+    fn run_defaults_to_the_native_map_and_no_drive() {
+        let config = config_of(&[]).unwrap_or_else(|e| panic!("{e:#}"));
+        assert!(config.telemetry.drive.is_none());
+        let ids: Vec<(u32, bool)> = config.telemetry.sensor_map.messages().map(|m| (m.id, m.extended)).collect();
+        assert_eq!(ids, [(0x101, false)]);
+    }
+
+    #[test]
+    fn run_takes_the_drive_and_the_sensor_map() {
+        let map = config_dir().join("sensor-map-rig.toml");
+        let config = config_of(&["--drive", "cia402", "--sensor-map", map.to_str().unwrap_or_default()])
+            .unwrap_or_else(|e| panic!("{e:#}"));
+        assert_eq!(config.telemetry.drive.map(|d| d.node_id), Some(4), "the default drive configuration");
+        assert_eq!(config.telemetry.sensor_map.messages().count(), 2);
+    }
+
+    #[test]
+    fn bad_maps_and_drive_configurations_are_usage_errors() {
+        let dir = tempfile::tempdir().unwrap_or_else(|e| panic!("{e}"));
+        let write = |name: &str, text: &str| {
+            let path = dir.path().join(name);
+            std::fs::write(&path, text).unwrap_or_else(|e| panic!("{e}"));
+            path.to_string_lossy().into_owned()
+        };
+        let missing = dir.path().join("missing.toml").to_string_lossy().into_owned();
+        let bad_map = write("map.toml", "dbc = \"nowhere.dbc\"\n");
+        let bad_drive = write("drive.toml", "node_id = 0\n");
+        let clash = write("clash.toml", "node_id = 1\n");
+        for args in [
+            vec!["--sensor-map", missing.as_str()],
+            vec!["--sensor-map", bad_map.as_str()],
+            vec!["--drive", "cia402", "--drive-config", bad_drive.as_str()],
+            vec!["--drive-config", clash.as_str()], // without --drive cia402
+            vec!["--drive", "cia402", "--drive-config", clash.as_str()], // heartbeat 0x701 is Status_Plant
+        ] {
+            let e = config_of(&args).err().unwrap_or_else(|| panic!("{args:?} accepted"));
+            assert!(is_usage(&e), "{args:?}: {e:#}");
+        }
     }
 }

@@ -15,7 +15,10 @@ import zenoh
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 GATEWAY = ROOT / "target" / "release" / "gateway"
 SCHEMAS = ROOT / "gateway" / "telemetry" / "schema"
-KEYS = ["sensors", "command", "controller", "status/plant", "status/controller", "bus", "raw"]
+KEYS = ["sensors", "command", "controller", "status/plant", "status/controller", "drive", "bus", "raw"]
+# The demo runs the native rig: no CiA 402 drive, so no `drive` samples live (the golden samples
+# pin that key's shape instead).
+LIVE_KEYS = [k for k in KEYS if k != "drive"]
 
 
 def validator(key):
@@ -77,7 +80,7 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     seen = {}
     for key, text in received:
         seen.setdefault(key, []).append(text if key.endswith("/raw") else json.loads(text))
-    for key in KEYS:
+    for key in LIVE_KEYS:
         assert f"ehps/pytest/{key}" in seen, (key, sorted(seen))
     violations = schema_violations(seen, "ehps/pytest/")
     assert not violations, f"{len(violations)} samples do not fit their schema, first: {violations[:5]}"
@@ -105,23 +108,41 @@ def test_the_schemas_accept_every_pinned_sample():
     seen = golden_samples()
     assert sorted(seen) == sorted(KEYS)
     assert schema_violations(seen, "") == []
+    # both shapes of the nullable fields are among them
+    assert {s["counter"] is None for s in seen["sensors"]} == {True, False}
+    drive = seen["drive"]
+    assert any(d["nmt_state"] == "boot_up" and d["statusword"] is None for d in drive)
+    assert any(d["state"] == "operation_enabled" and d["velocity_actual_rad_s"] < 0 for d in drive)
+    assert any(d["last_emcy"] is not None and d["last_emcy"]["code"] == 0x3210 for d in drive)
 
 
 def test_the_schemas_reject_what_does_not_fit():
     seen = golden_samples()
     sensors, controller, status, bus = (seen[k][0] for k in ["sensors", "controller", "status/plant", "bus"])
+    drive = next(d for d in seen["drive"] if d["last_emcy"] is not None and d["statusword"] is not None)
     wrong = {
         "sensors": [
             {k: v for k, v in sensors.items() if k != "x_m"},  # a field missing
             {**sensors, "x_mm": 250.0},  # a field unknown
             {**sensors, "x_m": "0.25"},  # a number as text
             {**sensors, "counter": 16},  # out of the counter's range
+            {k: v for k, v in sensors.items() if k != "counter"},  # nullable, but required
         ],
         "controller": [
             {**controller, "algorithm": "lqr"},
             {**controller, "outer_gains": {"k": 1.0}},
         ],
         "status/plant": [{**status, "faults": ["on_fire"]}, {**status, "state": "Running"}],
+        "drive": [
+            {k: v for k, v in drive.items() if k != "nmt_state"},  # a null field is still required
+            {**drive, "velocity_rpm": 0.0},  # a field unknown
+            {**drive, "state": "Operation Enabled"},  # not the snake-case name
+            {**drive, "nmt_state": "running"},  # not an NMT state
+            {**drive, "statusword": 0x10000},  # wider than 16 bits
+            {**drive, "node_id": 0},  # not a node-id
+            {**drive, "last_emcy": {k: v for k, v in drive["last_emcy"].items() if k != "code"}},
+            {**drive, "last_emcy": {**drive["last_emcy"], "code": "0x3210"}},
+        ],
         "bus": [{**bus, "frames_per_s": {"257": 1.0}}, {**bus, "frames_by_class": {"ok": 1}}],
         "raw": ["(1700000000.5) vcan0 101#00", "101#00"],
     }

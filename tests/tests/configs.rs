@@ -42,3 +42,16 @@ fn the_fault_configuration_parses() {
     let faults: ehps_bus::FaultConfig = toml::from_str(&text).unwrap();
     faults.validate().unwrap();
 }
+
+#[test]
+fn the_drive_configuration_lists_every_key_at_its_default() {
+    check::<ehps_canopen::config::DriveConfig>("config/drive-cia402.toml");
+}
+
+#[test]
+fn the_shipped_sensor_maps_load() {
+    let native = ehps_sensor_map::SensorMap::load(&repo_root().join("config/sensor-map-native.toml")).unwrap();
+    assert_eq!(native.messages().map(|m| m.id).collect::<Vec<_>>(), [0x101]);
+    let rig = ehps_sensor_map::SensorMap::load(&repo_root().join("config/sensor-map-rig.toml")).unwrap();
+    assert!(rig.messages().all(|m| m.extended), "the rig's sensors are 29-bit, off CANopen's identifiers");
+}

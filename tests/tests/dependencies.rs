@@ -1,7 +1,9 @@
 //! The house's layering, checked from `cargo tree`: the sans-IO libraries (protocol, plant model,
-//! algorithms) compile without any IO, command-line or plotting crate; the transport library has no
-//! command line; the gateway library reaches the rest of the workspace only through the protocol
-//! and the transport. Adding, say, tokio to the algorithm library makes this test fail.
+//! algorithms, CANopen, sensor map) compile without any IO, command-line or plotting crate; the
+//! transport library has no command line; the gateway library reaches the rest of the workspace
+//! only through the protocol, the transport and the two sans-IO decoders it uses (CANopen for the
+//! drive's frames, the sensor map for the user's sensor frames). Adding, say, tokio to the
+//! algorithm library makes this test fail.
 #![allow(clippy::unwrap_used)]
 
 use std::process::Command;
@@ -50,7 +52,7 @@ fn the_check_itself_finds_a_banned_crate() {
 
 #[test]
 fn sans_io_libraries_compile_no_io_cli_or_plotting_crate() {
-    for library in ["ehps-protocol", "ehps-plant-model", "ehps-algorithms"] {
+    for library in ["ehps-protocol", "ehps-plant-model", "ehps-algorithms", "ehps-canopen", "ehps-sensor-map"] {
         let names = normal_dependencies(library);
         assert!(names.iter().any(|n| n == library), "{library}: cargo tree did not list the package itself");
         let banned = banned_in(&names, &IO_CRATES);
@@ -66,10 +68,10 @@ fn the_transport_library_has_no_command_line() {
 }
 
 #[test]
-fn the_gateway_library_uses_only_the_protocol_and_the_transport() {
+fn the_gateway_library_uses_only_the_protocol_the_transport_and_sans_io_decoders() {
     let names = normal_dependencies("ehps-telemetry");
     let workspace: Vec<&str> = names.iter().map(String::as_str).filter(|n| n.starts_with("ehps-")).collect();
-    assert_eq!(workspace, ["ehps-bus", "ehps-protocol", "ehps-telemetry"]);
+    assert_eq!(workspace, ["ehps-bus", "ehps-canopen", "ehps-protocol", "ehps-sensor-map", "ehps-telemetry"]);
     // (anyhow is not checked here: zenoh itself depends on it)
     let banned = banned_in(&names, &["clap", "plotters", "indicatif"]);
     assert!(banned.is_empty(), "ehps-telemetry compiles {banned:?}");

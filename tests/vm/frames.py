@@ -8,7 +8,9 @@
   good frames (disabled, not armed);
 - trip-node.toml, sync-node.toml, vm-ctrl-node.toml, vm-plant-node.toml: node settings for those
   runs;
-- kill-trials.txt: how many kill trials to run ($EHPS_KILL_TRIALS, default 100).
+- kill-trials.txt: how many kill trials to run ($EHPS_KILL_TRIALS, default 100);
+- vm-drive.toml, vm-sensor-map.toml: the CiA 402 drive's settings and the rig's sensor map with
+  timeouts this VM's stalls do not reach.
 
 Every frame is laid out from protocol/ehps.dbc by cantools and protected by PyPI's autosar-e2e
 (`e2e_p02_protect`), both independent of the Rust code under test."""
@@ -102,3 +104,16 @@ if __name__ == "__main__":
     # a lock-step timeout far from three periods, so that a watchdog switched by Sync would show
     (out / "sync-node.toml").write_text("lockstep_timeout_s = 2.0\n")
     (out / "kill-trials.txt").write_text(os.environ.get("EHPS_KILL_TRIALS", "100") + "\n")
+    # the CiA 402 scenarios: heartbeats and their timeouts, SDO and transition timeouts that the
+    # VM's stalls of tens of ms do not reach (the defaults' 0.1/0.3 s are tested on a virtual
+    # clock, tests/tests/canopen_rig.rs); the rig's sensor map with message timeouts of 0.5 s
+    (out / "vm-drive.toml").write_text(
+        "heartbeat_producer_s = 0.2\nheartbeat_timeout_s = 1.0\nmaster_heartbeat_s = 0.2\n"
+        "drive_heartbeat_timeout_s = 1.0\nsdo_timeout_s = 2.0\nboot_timeout_s = 20.0\n"
+        "transition_timeout_s = 2.0\n"
+    )
+    rig_map = (ROOT / "config" / "sensor-map-rig.toml").read_text()
+    rig_map = rig_map.replace('dbc = "rig-sensors.dbc"', f'dbc = "{ROOT / "config" / "rig-sensors.dbc"}"')
+    rig_map = rig_map.replace("timeout_s = 0.01", "timeout_s = 0.5")
+    assert rig_map.count("timeout_s = 0.5") == 2, "config/sensor-map-rig.toml changed its timeouts"
+    (out / "vm-sensor-map.toml").write_text(rig_map)

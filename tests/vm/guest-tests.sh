@@ -25,6 +25,8 @@ echo $? > "$OUT/lockstep-plant.rc"
 sleep 0.3
 kill $DUMP
 
+. "$REPO/tests/vm/guest-canopen.sh"
+
 step "injected frames: unknown ID, wrong length, bad CRC, stale counter (real time, 100 Hz)"
 VALID=$(cat "$OUT/valid-sensors.hex")
 "$PLANT" run --bus vcan0 --rate 100 --node-config "$OUT/vm-plant-node.toml" > "$OUT/inject-plant.txt" 2>&1 &

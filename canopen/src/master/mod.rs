@@ -632,6 +632,32 @@ impl Cia402Master {
         }
     }
 
+    /// The whole stop at once, for the safe state now (a trip of the controller, a lost drive)
+    /// or a master about to go away (the end of a run, a signal), when no later SYNC would
+    /// finish a staged [`Cia402Master::stop`]: target 0 with SYNC, disable operation or quick
+    /// stop (per `stop`) with SYNC, so that a drive applying RPDOs on SYNC (csv) acts on both,
+    /// then NMT stop or pre-operational. Also from a trip, when the drive was configured (its
+    /// RPDO mapping is known). A drive never configured just gets the NMT command.
+    pub fn stop_now(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        let mapped = self.configured && !self.drive_rebooted;
+        let active = matches!(self.phase, Phase::Running | Phase::Enabling(_) | Phase::Stopping { .. });
+        if mapped && (active || matches!(self.phase, Phase::Tripped(_))) {
+            self.sdo.abort(AbortCode::GENERAL, out);
+            self.target_units = 0;
+            self.send_rpdo(out);
+            out.push(encode_sync(None));
+            self.controlword = match self.cfg.stop {
+                StopAction::DisableOperation => controlword::DISABLE_OPERATION,
+                StopAction::QuickStop => controlword::QUICK_STOP,
+            };
+            self.send_rpdo(out);
+            out.push(encode_sync(None));
+            self.finish_stop(true, out);
+        } else if self.started {
+            self.stop(now_us, out);
+        }
+    }
+
     fn finish_stop(&mut self, clean: bool, out: &mut Vec<CanFrame>) {
         let command = match self.cfg.nmt_on_stop {
             NmtOnStop::Stop => NmtCommand::Stop,

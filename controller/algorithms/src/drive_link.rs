@@ -148,7 +148,7 @@ impl DriveLink {
             // a trip of any cause: target zero and out of operation, as at the end of a run
             (_, Mode::Tripped(_)) => {
                 supervisor.on_plant_state(NodeState::SafeStop);
-                link.master.stop(now_us, out);
+                link.master.stop_now(now_us, out);
             }
             // the reset after a trip: the fault-reset edge (a rebooted drive is reconfigured
             // by the next enable instead)
@@ -167,10 +167,11 @@ impl DriveLink {
         }
     }
 
-    /// The end of a run: target zero, disable or quick stop, NMT stop or pre-operational.
+    /// The end of a run: target zero, disable or quick stop, NMT stop or pre-operational, all
+    /// at once (the runner stops after this call: no later SYNC would finish a staged stop).
     pub(crate) fn stop(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if let DriveLink::Cia402(link) = self {
-            link.master.stop(now_us, out);
+            link.master.stop_now(now_us, out);
         }
     }
 

@@ -12,6 +12,10 @@ pub enum GatewayError {
     /// The bus failed for good.
     #[error(transparent)]
     Bus(#[from] ehps_bus::BusError),
+    /// The translation's settings do not fit together (the sensor map, the drive configuration,
+    /// an identifier read twice); the text says which.
+    #[error("{0}")]
+    Config(String),
     /// The rig name cannot be part of a key expression.
     #[error("rig name `{0}` must be a non-empty key chunk (letters, digits, '-', '_'; no '/', '*', '$', '?', '#')")]
     BadRig(String),

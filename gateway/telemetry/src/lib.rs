@@ -1,6 +1,10 @@
 //! The telemetry gateway of ehps-hil: it listens to the CAN bus and republishes it over Eclipse
-//! Zenoh under `ehps/<rig>/` (`sensors`, `command`, `controller`, `status/<node>`, `bus`, `raw`,
-//! and the liveliness token `alive/gateway`), as JSON with units in the field names.
+//! Zenoh under `ehps/<rig>/` (`sensors`, `command`, `controller`, `status/<node>`, `drive`, `bus`,
+//! `raw`, and the liveliness token `alive/gateway`), as JSON with units in the field names.
+//!
+//! The sensor frames are the native `Sensors` frame or a user's DBC-mapped messages (decoded by
+//! `ehps-sensor-map`), and `drive` is a CANopen CiA 402 drive's state (decoded with
+//! `ehps-canopen`), both sans IO like the protocol.
 //!
 //! What it does: define the telemetry schema, one typed payload per key with its JSON Schema
 //! ([`schema`]; the generated schemas are checked in under `gateway/telemetry/schema/`),

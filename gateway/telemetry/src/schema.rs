@@ -3,7 +3,8 @@
 //!
 //! What it does: name the keys ([`Key`]); define one serde struct per key's payload
 //! ([`SensorsPayload`], [`CommandPayload`], [`ControllerPayload`], [`StatusPayload`] for both
-//! `status/<node>` keys, [`BusPayload`], [`RawPayload`]), every field documented with its unit;
+//! `status/<node>` keys, [`DrivePayload`], [`BusPayload`], [`RawPayload`]), every field
+//! documented with its unit;
 //! turn a payload into the text that goes on the wire and back ([`Payload`]); and generate each
 //! key's JSON Schema from those structs ([`Key::json_schema`]). The generated schemas are checked
 //! in under `gateway/telemetry/schema/<key>.json` (`/` in a key becomes `-`,
@@ -18,9 +19,12 @@
 //! The JSON shape is the one the gateway has always published: units in the field names, `null`
 //! for gains not yet seen, names (not numbers) for algorithm, node, state, trip cause, fault bits
 //! and frame classes. Closed objects reject unknown fields (`additionalProperties: false`).
+//! A field that can be unknown is `null` then, and present all the same: every field is required.
 
 use std::collections::BTreeMap;
 
+use ehps_canopen::cia402::DriveState;
+use ehps_canopen::nmt::NmtState;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{AlgorithmId, FrameClass, GainPair, NodeId, NodeState, TripCause};
 use schemars::{json_schema, JsonSchema, Schema, SchemaGenerator};
@@ -39,6 +43,8 @@ pub enum Key {
     StatusPlant,
     /// `status/controller`: [`StatusPayload`].
     StatusController,
+    /// `drive` (the CiA 402 drive, when there is one): [`DrivePayload`].
+    Drive,
     /// `bus` (statistics): [`BusPayload`].
     Bus,
     /// `raw` (each frame as candump text): [`RawPayload`].
@@ -47,11 +53,19 @@ pub enum Key {
 
 impl Key {
     /// Number of keys.
-    pub const COUNT: usize = 7;
+    pub const COUNT: usize = 8;
 
     /// Every key, in declaration order (`Key::ALL[k.index()] == k`).
-    pub const ALL: [Key; Key::COUNT] =
-        [Key::Sensors, Key::Command, Key::Controller, Key::StatusPlant, Key::StatusController, Key::Bus, Key::Raw];
+    pub const ALL: [Key; Key::COUNT] = [
+        Key::Sensors,
+        Key::Command,
+        Key::Controller,
+        Key::StatusPlant,
+        Key::StatusController,
+        Key::Drive,
+        Key::Bus,
+        Key::Raw,
+    ];
 
     /// The key's suffix after `ehps/<rig>/`.
     pub fn suffix(self) -> &'static str {
@@ -61,6 +75,7 @@ impl Key {
             Key::Controller => "controller",
             Key::StatusPlant => "status/plant",
             Key::StatusController => "status/controller",
+            Key::Drive => "drive",
             Key::Bus => "bus",
             Key::Raw => "raw",
         }
@@ -89,28 +104,37 @@ impl Key {
             Key::Command => schemars::schema_for!(CommandPayload),
             Key::Controller => schemars::schema_for!(ControllerPayload),
             Key::StatusPlant | Key::StatusController => schemars::schema_for!(StatusPayload),
+            Key::Drive => schemars::schema_for!(DrivePayload),
             Key::Bus => schemars::schema_for!(BusPayload),
             Key::Raw => schemars::schema_for!(RawPayload),
         }
     }
 }
 
-/// `sensors`: one `Sensors` frame (E2E-checked), as the plant emulator sent it.
+/// `sensors`: one complete set of measurements from the sensor map's messages, checked as the
+/// controller checks them (length, E2E profile 2 where the map protects a message, the DBC's
+/// ranges) and converted to SI. With the native map (the default), one `Sensors` frame as the
+/// plant emulator sent it; with a user's map (`--sensor-map`), one sample each time every role
+/// (position, p1, p2) has a fresh value, which may take several messages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct SensorsPayload {
-    /// Arrival of the frame at the gateway, Unix time in s.
+    /// Arrival at the gateway of the frame that completed the set, Unix time in s.
     pub t_s: f64,
-    /// The frame's E2E (profile 2) counter, 0..=15 wrapping (a count, no unit).
-    #[schemars(range(max = 15))]
-    pub counter: u8,
+    /// An E2E (profile 2) counter, 0..=15 wrapping (a count, no unit): the last accepted one of
+    /// the map's first E2E-protected message (the position's, else p1's, else p2's; with the
+    /// native map the `Sensors` frame's own). `null` when the map protects no message, so there
+    /// is no counter on the wire.
+    #[schemars(schema_with = "nullable_counter_schema")]
+    pub counter: Option<u8>,
     /// Piston position in m.
     pub x_m: f64,
     /// Bore-side (chamber 1) pressure in Pa, absolute.
     pub p1_pa: f64,
     /// Rod-side (chamber 2) pressure in Pa, absolute.
     pub p2_pa: f64,
-    /// Frames of this message missed just before this one, from the counter jump (a count).
+    /// Frames missed just before the ones that make up this set, from the counter jumps (the
+    /// most of any of its messages; 0 for messages without E2E) (a count).
     pub lost_frames: u8,
 }
 
@@ -194,6 +218,61 @@ pub struct StatusPayload {
     pub faults: Vec<String>,
 }
 
+/// The drive's last emergency message (EMCY, CiA 301 §7.2.7).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DriveEmcy {
+    /// The emergency error code as sent (CiA 301 table 21, CiA 402 additions; `0` is "error
+    /// reset or no error", sent when the drive's errors are cleared) (no unit).
+    pub code: u16,
+    /// What the code means, by the most specific entry of the tables (`ehps_canopen::emcy::describe`).
+    pub description: String,
+    /// The drive's error register 0x1001 at the time, a bit set (bit 0 generic, 1 current,
+    /// 2 voltage, 3 temperature, 4 communication, 5 device profile, 7 manufacturer; no unit).
+    pub error_register: u8,
+    /// Arrival of the EMCY frame at the gateway, Unix time in s.
+    pub t_s: f64,
+}
+
+/// `drive`: the CiA 402 drive's state as the bus shows it (with `--drive cia402`; no samples
+/// without a drive): its NMT state from its heartbeat, its power drive state and velocity from
+/// the TPDO the master maps statusword (0x6041) and velocity actual value (0x606C) into, and its
+/// last EMCY. Published on every such TPDO (decimated by `--rate` like `sensors`, except a TPDO
+/// whose statusword differs from the one before), and at once on a heartbeat that changes the
+/// NMT state, a boot-up and an EMCY.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct DrivePayload {
+    /// Arrival at the gateway of the frame that made this sample (TPDO, heartbeat or EMCY),
+    /// Unix time in s.
+    pub t_s: f64,
+    /// The drive's CANopen node-id, 1..=127 (no unit).
+    #[schemars(range(min = 1, max = 127))]
+    pub node_id: u8,
+    /// The NMT state of the drive's last heartbeat, by name (`boot_up`, `pre_operational`,
+    /// `operational`, `stopped`); `null` before the first heartbeat or boot-up.
+    #[schemars(schema_with = "nmt_state_schema")]
+    pub nmt_state: Option<String>,
+    /// The power drive system state the last TPDO's statusword shows (CiA 402 figure 16), by name
+    /// (`not_ready_to_switch_on`, `switch_on_disabled`, `ready_to_switch_on`, `switched_on`,
+    /// `operation_enabled`, `quick_stop_active`, `fault_reaction_active`, `fault`); `null` before
+    /// the first TPDO, or when the statusword shows none of the states of CiA 402 table 30.
+    #[schemars(schema_with = "drive_state_schema")]
+    pub state: Option<String>,
+    /// The statusword 0x6041 of the last TPDO as sent, a bit set (no unit); `null` before the
+    /// first TPDO.
+    #[schemars(schema_with = "nullable_u16_schema")]
+    pub statusword: Option<u16>,
+    /// The velocity actual value 0x606C of the last TPDO in rad/s of the pump shaft (the drive's
+    /// units divided by the drive configuration's `velocity_units_per_rad_s`); positive extends;
+    /// `null` before the first TPDO.
+    #[schemars(schema_with = "nullable_f64_schema")]
+    pub velocity_actual_rad_s: Option<f64>,
+    /// The drive's last EMCY since the gateway started; `null` before the first.
+    #[schemars(schema_with = "nullable_emcy_schema")]
+    pub last_emcy: Option<DriveEmcy>,
+}
+
 /// Frames received, by decode result: the [`FrameClass`] names.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -255,8 +334,9 @@ pub struct BusPayload {
     /// Length of the window the rates and the load are over, in s (about 1).
     pub window_s: f64,
     /// Frames per second over the window, by identifier (`0x101`: three upper-case hex
-    /// digits), in 1/s; identifiers outside the protocol included.
-    #[schemars(extend("propertyNames" = { "pattern": "^0x[0-9A-F]{3}$" }))]
+    /// digits for an 11-bit identifier, eight for a 29-bit one), in 1/s; identifiers outside the
+    /// protocol included.
+    #[schemars(extend("propertyNames" = { "pattern": "^0x([0-9A-F]{3}|[0-9A-F]{8})$" }))]
     pub frames_per_s: BTreeMap<String, f64>,
     /// Worst-case (maximally stuffed) bus load over the window at `bitrate_bit_s`, as a fraction
     /// (1 = saturated; no unit).
@@ -270,13 +350,13 @@ pub struct BusPayload {
 }
 
 /// `raw`: one frame as a line of `candump -L` text, `(secs.micros) iface ID#DATA` with a
-/// 3-digit identifier and up to 8 data bytes in upper-case hex; published as `text/plain`, not
+/// 3-digit (11-bit) or 8-digit (29-bit) identifier and up to 8 data bytes in upper-case hex; published as `text/plain`, not
 /// JSON (the schema describes the text as a JSON string).
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(transparent)]
 pub struct RawPayload(
     /// The candump line, without a newline.
-    #[schemars(pattern(r"^\([0-9]+\.[0-9]{6}\) [^ ]+ [0-9A-F]{3}#([0-9A-F]{2}){0,8}$"))]
+    #[schemars(pattern(r"^\([0-9]+\.[0-9]{6}\) [^ ]+ ([0-9A-F]{3}|[0-9A-F]{8})#([0-9A-F]{2}){0,8}$"))]
     pub String,
 );
 
@@ -290,6 +370,79 @@ const NODES: [NodeId; 2] = [NodeId::Plant, NodeId::Controller];
 
 /// Every node state, as [`StatusPayload::state`] names them.
 const STATES: [NodeState; 6] = NodeState::ALL;
+
+/// Every NMT state a heartbeat carries, as [`DrivePayload::nmt_state`] names them.
+pub const NMT_STATES: [NmtState; 4] =
+    [NmtState::BootUp, NmtState::PreOperational, NmtState::Operational, NmtState::Stopped];
+
+/// The name of an NMT state in [`DrivePayload::nmt_state`].
+pub fn nmt_state_name(state: NmtState) -> &'static str {
+    match state {
+        NmtState::BootUp => "boot_up",
+        NmtState::PreOperational => "pre_operational",
+        NmtState::Operational => "operational",
+        NmtState::Stopped => "stopped",
+    }
+}
+
+/// Every CiA 402 power drive system state, as [`DrivePayload::state`] names them.
+pub const DRIVE_STATES: [DriveState; 8] = [
+    DriveState::NotReadyToSwitchOn,
+    DriveState::SwitchOnDisabled,
+    DriveState::ReadyToSwitchOn,
+    DriveState::SwitchedOn,
+    DriveState::OperationEnabled,
+    DriveState::QuickStopActive,
+    DriveState::FaultReactionActive,
+    DriveState::Fault,
+];
+
+/// The name of a CiA 402 state in [`DrivePayload::state`]: the canopen crate's own name
+/// (`Display`), in snake case.
+pub fn drive_state_name(state: DriveState) -> &'static str {
+    match state {
+        DriveState::NotReadyToSwitchOn => "not_ready_to_switch_on",
+        DriveState::SwitchOnDisabled => "switch_on_disabled",
+        DriveState::ReadyToSwitchOn => "ready_to_switch_on",
+        DriveState::SwitchedOn => "switched_on",
+        DriveState::OperationEnabled => "operation_enabled",
+        DriveState::QuickStopActive => "quick_stop_active",
+        DriveState::FaultReactionActive => "fault_reaction_active",
+        DriveState::Fault => "fault",
+    }
+}
+
+/// A name of `names` or `null`.
+fn nullable_names_schema(names: impl IntoIterator<Item = &'static str>) -> Schema {
+    let mut names: Vec<serde_json::Value> = names.into_iter().map(serde_json::Value::from).collect();
+    names.push(serde_json::Value::Null);
+    json_schema!({ "type": ["string", "null"], "enum": names })
+}
+
+fn nmt_state_schema(_: &mut SchemaGenerator) -> Schema {
+    nullable_names_schema(NMT_STATES.map(nmt_state_name))
+}
+
+fn drive_state_schema(_: &mut SchemaGenerator) -> Schema {
+    nullable_names_schema(DRIVE_STATES.map(drive_state_name))
+}
+
+/// The E2E counter or `null`, and required (see [`nullable_gains_schema`]).
+fn nullable_counter_schema(_: &mut SchemaGenerator) -> Schema {
+    json_schema!({ "type": ["integer", "null"], "format": "uint8", "minimum": 0, "maximum": 15 })
+}
+
+fn nullable_u16_schema(generator: &mut SchemaGenerator) -> Schema {
+    generator.subschema_for::<Option<u16>>()
+}
+
+fn nullable_f64_schema(generator: &mut SchemaGenerator) -> Schema {
+    generator.subschema_for::<Option<f64>>()
+}
+
+fn nullable_emcy_schema(generator: &mut SchemaGenerator) -> Schema {
+    generator.subschema_for::<Option<DriveEmcy>>()
+}
 
 /// `Gains` or `null`, and required all the same (schemars leaves an `Option` field out of
 /// `required`; the gateway always writes both gains, `null` until the first frame).
@@ -329,6 +482,8 @@ pub enum Payload {
     Controller(ControllerPayload),
     /// `status/plant` or `status/controller`, by [`StatusPayload::node`].
     Status(StatusPayload),
+    /// `drive`.
+    Drive(DrivePayload),
     /// `bus`.
     Bus(BusPayload),
     /// `raw`.
@@ -352,6 +507,7 @@ impl Payload {
                 NodeId::Plant => Key::StatusPlant,
                 NodeId::Controller => Key::StatusController,
             },
+            Payload::Drive(_) => Key::Drive,
             Payload::Bus(_) => Key::Bus,
             Payload::Raw(_) => Key::Raw,
         }
@@ -365,6 +521,7 @@ impl Payload {
             Payload::Command(p) => json(p),
             Payload::Controller(p) => json(p),
             Payload::Status(p) => json(p),
+            Payload::Drive(p) => json(p),
             Payload::Bus(p) => json(p),
             Payload::Raw(p) => p.0.clone(),
         }
@@ -378,6 +535,7 @@ impl Payload {
             Key::Command => Payload::Command(serde_json::from_slice(bytes)?),
             Key::Controller => Payload::Controller(serde_json::from_slice(bytes)?),
             Key::StatusPlant | Key::StatusController => Payload::Status(serde_json::from_slice(bytes)?),
+            Key::Drive => Payload::Drive(serde_json::from_slice(bytes)?),
             Key::Bus => Payload::Bus(serde_json::from_slice(bytes)?),
             Key::Raw => Payload::Raw(RawPayload(
                 std::str::from_utf8(bytes).map_err(<serde_json::Error as serde::de::Error>::custom)?.to_string(),
@@ -442,6 +600,39 @@ mod tests {
         assert_eq!(fields, names, "FramesByClass has one field per FrameClass, named alike");
     }
 
+    /// The drive's names: one per state of the canopen crate, the crate's own names in snake
+    /// case, and each list complete.
+    #[test]
+    fn drive_and_nmt_names_cover_every_state() {
+        // exhaustive: a new state fails to compile here until the lists have it
+        let _ = |s: DriveState| match s {
+            DriveState::NotReadyToSwitchOn
+            | DriveState::SwitchOnDisabled
+            | DriveState::ReadyToSwitchOn
+            | DriveState::SwitchedOn
+            | DriveState::OperationEnabled
+            | DriveState::QuickStopActive
+            | DriveState::FaultReactionActive
+            | DriveState::Fault => (),
+        };
+        let _ = |s: NmtState| match s {
+            NmtState::BootUp | NmtState::PreOperational | NmtState::Operational | NmtState::Stopped => (),
+        };
+        for s in DRIVE_STATES {
+            assert_eq!(drive_state_name(s), s.to_string().replace(' ', "_"));
+        }
+        let mut names: Vec<&str> = DRIVE_STATES.map(drive_state_name).to_vec();
+        names.sort_unstable();
+        names.dedup();
+        assert_eq!(names.len(), DRIVE_STATES.len());
+        for (s, byte) in NMT_STATES.into_iter().zip([0x00, 0x7F, 0x05, 0x04]) {
+            assert_eq!(NmtState::from_byte(byte), Some(s));
+        }
+        let mut names: Vec<&str> = NMT_STATES.map(nmt_state_name).to_vec();
+        names.sort_unstable();
+        assert_eq!(names, ["boot_up", "operational", "pre_operational", "stopped"]);
+    }
+
     #[test]
     fn frames_by_class_follow_the_class_index() {
         let counts: [u64; FrameClass::COUNT] = std::array::from_fn(|i| 10 + i as u64);
@@ -465,6 +656,24 @@ mod tests {
         assert_eq!(Payload::decode(Key::StatusPlant, text.as_bytes()).ok(), Some(status));
         assert!(Payload::decode(Key::StatusController, text.as_bytes()).is_err());
         assert!(Payload::decode(Key::Sensors, text.as_bytes()).is_err(), "unknown fields are rejected");
+        let drive = Payload::Drive(DrivePayload {
+            t_s: 2.0,
+            node_id: 4,
+            nmt_state: None,
+            state: Some("fault".into()),
+            statusword: Some(0x0008),
+            velocity_actual_rad_s: Some(-1.5),
+            last_emcy: Some(DriveEmcy {
+                code: 0x3210,
+                description: "DC link over-voltage".into(),
+                error_register: 5,
+                t_s: 1.5,
+            }),
+        });
+        let text = drive.to_text();
+        assert!(text.contains(r#""nmt_state":null"#), "unknown fields are written as null: {text}");
+        assert_eq!(Payload::decode(Key::Drive, text.as_bytes()).ok(), Some(drive));
+        assert!(Payload::decode(Key::Drive, br#"{"t_s":1.0,"node_id":4,"rpm":3}"#).is_err(), "unknown fields");
         let raw = Payload::decode(Key::Raw, b"(1.000000) vcan0 101#00").ok();
         assert_eq!(raw, Some(Payload::Raw(RawPayload("(1.000000) vcan0 101#00".into()))));
     }

@@ -1,5 +1,7 @@
-//! The wire shape of every key, pinned: a scripted sequence of frames goes through the translator
-//! (sans IO, fixed clocks) and each sample's payload must equal `tests/golden/samples.json`.
+//! The wire shape of every key, pinned: scripted sequences of frames go through the translator
+//! (sans IO, fixed clocks) and each sample's payload must equal `tests/golden/samples.json`: first
+//! the native rig's (the native sensor map, no drive), then a CANopen rig's (a CiA 402 drive and
+//! a user's sensor map, `tests/data/mapped-sensors.toml`).
 //! Payloads are compared as parsed JSON: field names, nesting, nulls and number types
 //! (`1.0` is not `1`) count, the order of fields within an object does not.
 //!
@@ -10,7 +12,11 @@
 
 use std::path::Path;
 
+use ehps_canopen::config::DriveConfig;
+use ehps_canopen::emcy::{codes, Emcy};
+use ehps_canopen::nmt::{encode_boot_up, encode_heartbeat, NmtState};
 use ehps_protocol::*;
+use ehps_sensor_map::SensorMap;
 use ehps_telemetry::telemetry::{Key, Sample, Telemetry, TelemetryConfig};
 
 fn payload_text(sample: &Sample) -> String {
@@ -21,13 +27,11 @@ fn payload_text(sample: &Sample) -> String {
 /// counter, a stale frame (wrong sequence), a bad CRC, an unknown identifier, a `Sync` and a
 /// `RigCommand` (raw only), gains before and after the diagnostics, both status nodes with and
 /// without faults and trip causes, the new states, and one bus statistics window.
-fn scripted() -> Vec<Sample> {
+fn scripted_native() -> Vec<Sample> {
     let ids = CanIds::default();
     let mut t = Telemetry::new(TelemetryConfig {
-        ids: ids.clone(),
         bitrate: 500_000.0,
-        max_rate_hz: None,
-        interface: "vcan0".into(),
+        ..TelemetryConfig::native(ids.clone(), "vcan0").unwrap()
     });
     let mut tx = E2eSender::new(ids.clone());
     let mut frames = Vec::new();
@@ -71,6 +75,65 @@ fn scripted() -> Vec<Sample> {
     t.statistics(500_000, 1_700_000_000.5, 3, &mut out); // under a second: nothing
     t.statistics(1_250_000, 1_700_000_001.25, 3, &mut out);
     out
+}
+
+/// The TPDO the master maps: statusword, then velocity actual value (drive units), little-endian.
+fn tpdo(node_id: u8, statusword: u16, velocity: i32) -> CanFrame {
+    let mut data = statusword.to_le_bytes().to_vec();
+    data.extend_from_slice(&velocity.to_le_bytes());
+    CanFrame::new(0x180 + u32::from(node_id), &data).unwrap()
+}
+
+/// A CANopen rig: the drive (node 4, TPDO1, 100 units per rad/s) boots, goes operational and
+/// enabled, reports an over-voltage and faults; the user's map (no E2E: `counter` null) gives
+/// the sensors in two messages, one 11-bit and one 29-bit, with an out-of-range position frame
+/// between; a native `Sensors` frame (raw only with a user's map), a CANopen SYNC, a repeated
+/// heartbeat (no sample) and a short TPDO (wrong length); one bus statistics window.
+fn scripted_canopen() -> Vec<Sample> {
+    let ids = CanIds::default();
+    let map = SensorMap::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/mapped-sensors.toml")).unwrap();
+    let drive = DriveConfig { node_id: 4, tpdo: 1, velocity_units_per_rad_s: 100.0, ..DriveConfig::default() };
+    let config = TelemetryConfig {
+        sensor_map: map.clone(),
+        drive: Some(drive),
+        ..TelemetryConfig::native(ids.clone(), "can0").unwrap()
+    };
+    config.validate().unwrap();
+    let mut t = Telemetry::new(config);
+    let mut encoder = map.encoder();
+    let mut frames = vec![encode_boot_up(4), encode_heartbeat(4, NmtState::PreOperational)];
+    frames.push(encode_heartbeat(4, NmtState::PreOperational)); // no change: no sample
+    frames.push(CanFrame::new(0x080, &[]).unwrap()); // SYNC
+    frames.push(tpdo(4, 0x0250, 0)); // switch on disabled
+    frames.push(encode_heartbeat(4, NmtState::Operational));
+    frames.push(tpdo(4, 0x0637, -1571)); // operation enabled, -15.71 rad/s
+    let mut sensors = Vec::new();
+    encoder.encode(&Sensors { x_m: 0.125, p1_pa: 40.0e5, p2_pa: 12.5e5 }, &mut sensors).unwrap();
+    frames.extend(sensors.iter().copied()); // position, pressures: one sample
+                                            // out of range (2 m): not used, the set stays incomplete
+    frames.push(sensors[0].with_data(&2_000_000i32.to_le_bytes()).unwrap());
+    sensors.clear();
+    encoder.encode(&Sensors { x_m: 0.126, p1_pa: 40.5e5, p2_pa: 12.0e5 }, &mut sensors).unwrap();
+    frames.push(sensors[1]); // pressures first, then the position completes the set
+    frames.push(sensors[0]);
+    frames.push(E2eSender::new(ids).encode(&Message::Sensors(Sensors { x_m: 0.3, p1_pa: 1e5, p2_pa: 1e5 })).unwrap());
+    frames.push(Emcy::new(codes::DC_LINK_OVER_VOLTAGE).encode(4));
+    frames.push(tpdo(4, 0x0618, 0)); // fault
+    frames.push(CanFrame::new(0x184, &[0x18, 0x06]).unwrap()); // a TPDO too short
+    let mut out = Vec::new();
+    t.statistics(0, 1_700_000_100.0, 0, &mut out);
+    for (i, f) in frames.iter().enumerate() {
+        let i = i as u64;
+        t.on_frame(1_000 * i, 1_700_000_100.0 + 0.001_25 * i as f64, f, &mut out);
+    }
+    t.statistics(1_000_000, 1_700_000_101.0, 0, &mut out);
+    out
+}
+
+fn scripted() -> Vec<Sample> {
+    let mut samples = scripted_native();
+    samples.extend(scripted_canopen());
+    samples
 }
 
 fn generated() -> serde_json::Value {

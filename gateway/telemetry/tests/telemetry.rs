@@ -1,6 +1,6 @@
 //! A real Zenoh subscriber (peer mode, 127.0.0.1, scouting off) against the gateway fed with a
-//! scripted sequence of frames on the in-process bus; a full queue; a gateway restart under a
-//! running loop.
+//! scripted sequence of frames on the in-process bus (the native rig's, and a CANopen rig's with a
+//! CiA 402 drive and a user's sensor map); a full queue; a gateway restart under a running loop.
 #![allow(clippy::unwrap_used)]
 
 use std::collections::BTreeMap;
@@ -23,12 +23,7 @@ fn free_endpoint() -> String {
 fn config(rig: &str, queue_capacity: usize) -> GatewayConfig {
     GatewayConfig {
         rig: rig.into(),
-        telemetry: TelemetryConfig {
-            ids: CanIds::default(),
-            bitrate: 1e6,
-            max_rate_hz: None,
-            interface: "inproc".into(),
-        },
+        telemetry: TelemetryConfig::native(CanIds::default(), "inproc").unwrap(),
         queue_capacity,
     }
 }
@@ -109,7 +104,7 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
     task.await.unwrap().unwrap();
     let one = |k: Key| seen.get(&k).and_then(|v| v.first()).cloned().unwrap_or_else(|| panic!("no {k:?}: {seen:?}"));
     let Payload::Sensors(s) = one(Key::Sensors) else { unreachable!("decoded under its key") };
-    assert_eq!((s.x_m, s.p1_pa, s.p2_pa, s.counter, s.lost_frames), (0.25, 1.0e5, 2.5e5, 0, 0));
+    assert_eq!((s.x_m, s.p1_pa, s.p2_pa, s.counter, s.lost_frames), (0.25, 1.0e5, 2.5e5, Some(0), 0));
     assert!(s.t_s > 1.7e9);
     let Payload::Command(c) = one(Key::Command) else { unreachable!() };
     assert_eq!((c.speed_rad_s, c.enable), (-12.5, true));
@@ -128,6 +123,82 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
     assert_eq!(b.frames_by_class.bad_crc, 1);
     assert!(b.frames_per_s["0x101"] > 0.0);
     assert_eq!(counters.frames.load(Ordering::Relaxed), 8);
+}
+
+/// A CANopen rig's bus: the drive's frames arrive under `drive`, the user's sensor frames (the
+/// example rig map, two 29-bit messages) under `sensors`.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_subscriber_receives_the_drive_and_the_mapped_sensors() {
+    use ehps_canopen::config::DriveConfig;
+    use ehps_canopen::emcy::{codes, Emcy};
+    use ehps_canopen::nmt::{encode_heartbeat, NmtState};
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let map = ehps_sensor_map::SensorMap::load(&root.join("config/sensor-map-rig.toml")).unwrap();
+    let mut gateway = config("t4", 1024);
+    gateway.telemetry.sensor_map = map.clone();
+    gateway.telemetry.drive = Some(DriveConfig { node_id: 5, ..DriveConfig::default() });
+    gateway.telemetry.validate().unwrap();
+    let endpoint = free_endpoint();
+    let gw = zenoh::open(loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
+    let sub_session = zenoh::open(loopback(&[], &[endpoint]).unwrap()).await.unwrap();
+    let sub = sub_session.declare_subscriber("ehps/t4/**").await.unwrap();
+    let bus = InProcessBus::new(1024);
+    let gw_bus = bus.endpoint();
+    let mut script = bus.endpoint();
+    let stop = Arc::new(tokio::sync::Notify::new());
+    let task = {
+        let stop = stop.clone();
+        let counters = Arc::new(GatewayCounters::default());
+        tokio::spawn(async move { run_gateway(gw_bus, &gw, gateway, counters, stop.notified()).await })
+    };
+    connected(&sub_session, "t4").await;
+    let mut frames = vec![encode_heartbeat(5, NmtState::Operational)];
+    // statusword 0x0627 (operation enabled), velocity actual 955 units = 10 rad/s at 0.1 rpm
+    frames.push(CanFrame::new(0x185, &[0x27, 0x06, 0xBB, 0x03, 0x00, 0x00]).unwrap());
+    frames.push(Emcy::new(codes::FOLLOWING_ERROR).encode(5));
+    map.encoder().encode(&Sensors { x_m: 0.2, p1_pa: 30e5, p2_pa: 40e5 }, &mut frames).unwrap();
+    for f in &frames {
+        script.send(f).await.unwrap();
+    }
+    let mut seen: BTreeMap<Key, Vec<Payload>> = BTreeMap::new();
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while tokio::time::Instant::now() < deadline && !seen.contains_key(&Key::Bus) {
+        if let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(200), sub.recv_async()).await {
+            let name = sample.key_expr().as_str().to_string();
+            let key = name.strip_prefix("ehps/t4/").and_then(Key::from_suffix).unwrap_or_else(|| panic!("{name}"));
+            let payload = Payload::decode(key, &sample.payload().to_bytes()).unwrap_or_else(|e| panic!("{name}: {e}"));
+            seen.entry(key).or_default().push(payload);
+        }
+    }
+    stop.notify_one();
+    task.await.unwrap().unwrap();
+    let drive: Vec<_> = seen
+        .get(&Key::Drive)
+        .into_iter()
+        .flatten()
+        .map(|p| match p {
+            Payload::Drive(d) => d.clone(),
+            _ => unreachable!("decoded under its key"),
+        })
+        .collect();
+    assert_eq!(drive.len(), 3, "heartbeat, TPDO, EMCY: {drive:?}");
+    let last = &drive[2];
+    assert_eq!(
+        (last.node_id, last.nmt_state.as_deref(), last.state.as_deref()),
+        (5, Some("operational"), Some("operation_enabled"))
+    );
+    let v = last.velocity_actual_rad_s.unwrap();
+    assert!(
+        (v - 955.0 / DriveConfig::default().velocity_units_per_rad_s).abs() < 1e-9 && (v - 10.0).abs() < 0.01,
+        "{v}"
+    );
+    assert_eq!(last.last_emcy.as_ref().map(|e| (e.code, e.description.as_str())), Some((0x8611, "following error")));
+    let Some([Payload::Sensors(s)]) = seen.get(&Key::Sensors).map(Vec::as_slice) else { panic!("{seen:?}") };
+    assert!((s.x_m - 0.2).abs() < 1e-6 && (s.p1_pa - 30e5).abs() < 1.0 && (s.p2_pa - 40e5).abs() < 1.0, "{s:?}");
+    assert_eq!(s.counter, Some(0), "the pressures' E2E counter");
+    let Some(Payload::Bus(b)) = seen.get(&Key::Bus).and_then(|v| v.first()) else { unreachable!() };
+    assert_eq!((b.frames_by_class.ok, b.frames_by_class.unknown_id), (5, 0), "{b:?}");
+    assert!(b.frames_per_s.contains_key("0x18FF5002"), "{b:?}");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
