@@ -1,0 +1,107 @@
+//! `--drive`, `--drive-config` and `--sensor-map` of `controller run` and `plant-emulator run`: a
+//! bad map or drive configuration is refused before the bus is opened (exit code 2, a message
+//! naming the problem), as is a combination that does not fit.
+#![allow(clippy::unwrap_used)]
+
+use ehps_integration_tests::{assert_usage_error, repo_root};
+
+fn write(dir: &std::path::Path, name: &str, text: &str) -> String {
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path.display().to_string()
+}
+
+/// Both programs' `run` with `extra`, on an interface that does not exist (it is never reached).
+fn both(extra: &[String], needle: &str) {
+    let ctrl: Vec<String> = ["run", "--bus", "nosuchcan7", "--algorithm", "pid"]
+        .iter()
+        .map(|s| s.to_string())
+        .chain(extra.iter().cloned())
+        .collect();
+    assert_usage_error("controller", &ctrl, needle);
+    let plant: Vec<String> =
+        ["run", "--bus", "nosuchcan7"].iter().map(|s| s.to_string()).chain(extra.iter().cloned()).collect();
+    assert_usage_error("plant-emulator", &plant, needle);
+}
+
+fn args(a: &[&str]) -> Vec<String> {
+    a.iter().map(|s| s.to_string()).collect()
+}
+
+#[test]
+fn a_bad_sensor_map_is_refused_naming_the_problem() {
+    let dir = tempfile::tempdir().unwrap();
+    let dbc = std::fs::read_to_string(repo_root().join("config/rig-sensors.dbc")).unwrap();
+    write(dir.path(), "rig-sensors.dbc", &dbc);
+    let map = std::fs::read_to_string(repo_root().join("config/sensor-map-rig.toml")).unwrap();
+    for (name, text, needle) in [
+        (
+            "unknown-message.toml",
+            map.replacen("message = \"RigPosition\"", "message = \"RigPositon\"", 1),
+            "RigPositon",
+        ),
+        ("unknown-signal.toml", map.replace("signal = \"PressureA\"", "signal = \"PressureC\""), "PressureC"),
+        ("no-dbc.toml", map.replace("rig-sensors.dbc", "missing.dbc"), "missing.dbc"),
+        ("typo.toml", map.replace("[p2]", "[p3]"), "p3"),
+    ] {
+        let path = write(dir.path(), name, &text);
+        both(&args(&["--drive", "cia402", "--sensor-map", &path]), needle);
+    }
+    // a unit that does not convert: "degC" for a position
+    let odd = dbc.replace("\"um\"", "\"degC\"");
+    write(dir.path(), "odd.dbc", &odd);
+    let path = write(dir.path(), "odd-unit.toml", &map.replace("rig-sensors.dbc", "odd.dbc"));
+    both(&args(&["--drive", "cia402", "--sensor-map", &path]), "degC");
+    // a DBC that does not parse
+    write(dir.path(), "broken.dbc", "BO_ this is not a DBC\n");
+    let path = write(dir.path(), "broken.toml", &map.replace("rig-sensors.dbc", "broken.dbc"));
+    both(&args(&["--drive", "cia402", "--sensor-map", &path]), "broken.dbc");
+}
+
+#[test]
+fn a_bad_drive_configuration_is_refused_naming_the_key() {
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text, needle) in [
+        ("unknown-key.toml", "node_idd = 4\n", "node_idd"),
+        ("node-zero.toml", "node_id = 0\n", "node_id"),
+        ("same-ids.toml", "node_id = 5\nmaster_node_id = 5\n", "master_node_id"),
+        ("mode.toml", "mode = \"torque\"\n", "mode"),
+        ("timeouts.toml", "heartbeat_producer_s = 0.5\nheartbeat_timeout_s = 0.2\n", "heartbeat"),
+    ] {
+        let path = write(dir.path(), name, text);
+        both(&args(&["--drive", "cia402", "--drive-config", &path]), needle);
+    }
+}
+
+#[test]
+fn combinations_that_do_not_fit_are_refused() {
+    let drive = repo_root().join("config/drive-cia402.toml").display().to_string();
+    // a drive configuration without --drive cia402
+    both(&args(&["--drive-config", &drive]), "--drive cia402");
+    // node 1's RPDO1 is the native ControllerDiag outer gains (0x201), its heartbeat Status_Plant
+    let dir = tempfile::tempdir().unwrap();
+    let node1 = write(dir.path(), "node1.toml", "node_id = 1\n");
+    assert_usage_error(
+        "controller",
+        &args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &node1]),
+        "CANopen identifier",
+    );
+    // lock-step is the native protocol's
+    assert_usage_error(
+        "controller",
+        &args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--lockstep"]),
+        "lock-step",
+    );
+    assert_usage_error(
+        "plant-emulator",
+        &args(&["run", "--bus", "nosuchcan7", "--drive", "cia402", "--lockstep"]),
+        "lock-step",
+    );
+    // the native plant has no sensor map of its own
+    let map = repo_root().join("config/sensor-map-rig.toml").display().to_string();
+    assert_usage_error(
+        "plant-emulator",
+        &args(&["run", "--bus", "nosuchcan7", "--sensor-map", &map]),
+        "--drive cia402",
+    );
+}
