@@ -84,18 +84,22 @@ impl PdoMapping {
         self.entries.iter().map(|e| usize::from(e.bits / 8)).sum()
     }
 
-    /// Packs raw values (two's complement for signed objects), one per entry, little-endian.
-    pub fn pack(&self, values: &[u64]) -> Result<Vec<u8>, CanopenError> {
+    /// Packs raw values (two's complement for signed objects), one per entry, little-endian,
+    /// into at most 8 bytes without allocating (a PDO goes out every period).
+    pub fn pack(&self, values: &[u64]) -> Result<PdoData, CanopenError> {
         if values.len() != self.entries.len() {
             return Err(CanopenError::PdoLength { expected: self.entries.len(), got: values.len() });
         }
-        let mut data = Vec::with_capacity(self.byte_len());
+        let mut data = PdoData { bytes: [0; 8], len: 0 };
         for (e, &v) in self.entries.iter().zip(values) {
             let n = usize::from(e.bits / 8);
             if n < 8 && v >> e.bits != 0 {
                 return Err(CanopenError::ValueTooWide { index: e.index, sub: e.sub, bits: e.bits, value: v });
             }
-            data.extend_from_slice(&v.to_le_bytes()[..n]);
+            let at = usize::from(data.len);
+            // the mapping is at most 64 bits (checked at construction), so this fits
+            data.bytes[at..at + n].copy_from_slice(&v.to_le_bytes()[..n]);
+            data.len += n as u8;
         }
         Ok(data)
     }
@@ -117,13 +121,50 @@ impl PdoMapping {
             .collect())
     }
 
-    /// Unpacks frame data into raw values, one per entry (sign with [`sign_extend`]).
-    pub fn unpack(&self, data: &[u8]) -> Result<Vec<u64>, CanopenError> {
-        Ok(self
-            .split(data)?
-            .into_iter()
-            .map(|b| b.iter().rev().fold(0u64, |acc, x| (acc << 8) | u64::from(*x)))
-            .collect())
+    /// Unpacks frame data into raw values, one per entry (sign with [`sign_extend`]), without
+    /// allocating.
+    pub fn unpack(&self, data: &[u8]) -> Result<PdoValues, CanopenError> {
+        if data.len() != self.byte_len() {
+            return Err(CanopenError::PdoLength { expected: self.byte_len(), got: data.len() });
+        }
+        let mut values = PdoValues { values: [0; 8], len: 0 };
+        let mut at = 0;
+        for e in &self.entries {
+            let n = usize::from(e.bits / 8);
+            values.values[usize::from(values.len)] =
+                data[at..at + n].iter().rev().fold(0u64, |acc, x| (acc << 8) | u64::from(*x));
+            values.len += 1;
+            at += n;
+        }
+        Ok(values)
+    }
+}
+
+/// The data of one PDO: up to 8 bytes, held inline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PdoData {
+    bytes: [u8; 8],
+    len: u8,
+}
+
+impl std::ops::Deref for PdoData {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        &self.bytes[..usize::from(self.len)]
+    }
+}
+
+/// The raw values of one PDO, one per mapped object (at most 8), held inline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PdoValues {
+    values: [u64; 8],
+    len: u8,
+}
+
+impl std::ops::Deref for PdoValues {
+    type Target = [u64];
+    fn deref(&self) -> &[u64] {
+        &self.values[..usize::from(self.len)]
     }
 }
 
@@ -223,10 +264,10 @@ mod tests {
         let rpdo = PdoMapping::new(vec![CONTROLWORD, TARGET_VELOCITY]).unwrap();
         // controlword 0x000F, target −9549 (−100 rad/s in 0.1 rpm)
         let data = rpdo.pack(&[0x000F, (-9549i32) as u32 as u64]).unwrap();
-        assert_eq!(data, vec![0x0F, 0x00, 0xB3, 0xDA, 0xFF, 0xFF]);
+        assert_eq!(&*data, [0x0F, 0x00, 0xB3, 0xDA, 0xFF, 0xFF]);
         let tpdo = PdoMapping::new(vec![STATUSWORD, VELOCITY_ACTUAL]).unwrap();
         let raw = tpdo.unpack(&[0x27, 0x06, 0x4D, 0x25, 0x00, 0x00]).unwrap();
-        assert_eq!(raw, vec![0x0627, 9549]);
+        assert_eq!(&*raw, [0x0627, 9549]);
         assert_eq!(sign_extend(0xFFFF_DAB3, 32), -9549);
         assert_eq!(sign_extend(0x7F, 8), 127);
         assert_eq!(sign_extend(0x80, 8), -128);
@@ -281,7 +322,7 @@ mod tests {
             let values: Vec<u64> = widths.iter().enumerate().map(|(i, &b)| seed.rotate_left(i as u32 * 13) & ((1u64 << b) - 1)).collect();
             let data = m.pack(&values).unwrap();
             prop_assert_eq!(data.len(), m.byte_len());
-            prop_assert_eq!(m.unpack(&data).unwrap(), values);
+            prop_assert_eq!(m.unpack(&data).unwrap().to_vec(), values);
         }
     }
 }

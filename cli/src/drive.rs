@@ -53,9 +53,10 @@ impl DriveArgs {
             DriveKind::Cia402 => {
                 let config: DriveConfig =
                     load_or_default(self.drive_config.as_deref(), "drive configuration", toml::from_str)?;
-                let origin = self.drive_config.as_ref().map_or("the default drive configuration".into(), |p| {
-                    p.display().to_string()
-                });
+                let origin = self
+                    .drive_config
+                    .as_ref()
+                    .map_or("the default drive configuration".into(), |p| p.display().to_string());
                 config.validate().map_err(|e| usage(format!("{origin}: {e}")))?;
                 Ok(Some(config))
             }

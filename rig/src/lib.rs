@@ -145,8 +145,8 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     // again, and the scenario's time restarts from zero, so a 3-period plant watchdog on a busy
     // machine would keep a run from ever reaching its duration.
     let plant_config = PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() };
-    let mut plant = PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config)
-        .map_err(usage)?;
+    let mut plant =
+        PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config).map_err(usage)?;
     // Armed at start, as `controller run --arm`: nothing moves before the plant runs.
     let node_config = ControllerNodeConfig {
         duration_s: Some(duration_s),

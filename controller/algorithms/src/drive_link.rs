@@ -10,9 +10,9 @@
 //! heartbeat lost, an EMCY, a fault in its statusword, a boot-up mid-run) trips the supervisor,
 //! latched, with its own cause.
 
-use ehps_canopen::master::{Cia402Master, MasterEvent, TripCause as DriveTrip};
 use ehps_canopen::cob;
 use ehps_canopen::master::MasterPhase;
+use ehps_canopen::master::{Cia402Master, MasterEvent, TripCause as DriveTrip};
 use ehps_protocol::{CanFrame, NodeState, TripCause};
 
 use crate::safety::{Mode, Supervisor};

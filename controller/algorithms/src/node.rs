@@ -23,8 +23,8 @@ use ehps_plant_model::PlantParams;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
     AlgorithmId, CanFrame, CanIds, ControllerDiag, E2eConfig, E2eReceiver, E2eSender, EventQueue, FrameClass, Message,
-    MessageKind, Node, NodeEvent, NodeId, NodeState, PumpCommand, RigCommandKind, RigCommandReceiver,
-    Sensors, StatusReporter, TripCause,
+    MessageKind, Node, NodeEvent, NodeId, NodeState, PumpCommand, RigCommandKind, RigCommandReceiver, Sensors,
+    StatusReporter, TripCause,
 };
 use serde::{Deserialize, Serialize};
 
@@ -281,7 +281,8 @@ impl ControllerNode {
                     ));
                 }
                 check_identifiers(&config.ids, &io.sensors, drive)?;
-                let master = Cia402Master::new(drive.clone(), period_us).map_err(|e| ControlError::Config(e.to_string()))?;
+                let master =
+                    Cia402Master::new(drive.clone(), period_us).map_err(|e| ControlError::Config(e.to_string()))?;
                 // nothing runs until the drive reports operation enabled
                 supervisor.on_plant_state(NodeState::Init);
                 DriveLink::cia402(master, period_us)

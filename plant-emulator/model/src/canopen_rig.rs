@@ -63,7 +63,12 @@ impl CanopenRigNode {
     /// A rig around `plant`: the drive at `node_id` with its velocity unit, the sensors as `map`
     /// says. `config` gives the rate (the period of the model's own timer), the ramp, the sensor
     /// model and the safety limits; lock-step is refused (the native protocol's).
-    pub fn new(plant: Plant, config: PlantNodeConfig, drive: EmulatedDrive, map: &SensorMap) -> Result<Self, PlantError> {
+    pub fn new(
+        plant: Plant,
+        config: PlantNodeConfig,
+        drive: EmulatedDrive,
+        map: &SensorMap,
+    ) -> Result<Self, PlantError> {
         steps_per_period(config.rate_hz)?;
         if config.lockstep {
             return Err(PlantError::Config(
@@ -154,11 +159,8 @@ impl CanopenRigNode {
         for _ in 0..steps {
             // a drive that runs follows its target at once (its own ramps are far faster than
             // the cylinder); one that stopped running ramps the pump down
-            self.speed_rad_s = if ramping {
-                self.speed_rad_s - self.speed_rad_s.clamp(-max_step, max_step)
-            } else {
-                target
-            };
+            self.speed_rad_s =
+                if ramping { self.speed_rad_s - self.speed_rad_s.clamp(-max_step, max_step) } else { target };
             self.plant.step(self.speed_rad_s / k_dr, f_ext, DEFAULT_STEP_S);
         }
         self.drive.set_velocity_actual_rad_s(self.speed_rad_s);

@@ -15,10 +15,10 @@
 //! is P_t + 1.0e7 for the default P_t; overriding `P_t` alone does not move it.
 #![cfg_attr(test, allow(clippy::unwrap_used))]
 
+pub mod canopen_rig;
 mod error;
 mod integrator;
 mod model;
-pub mod canopen_rig;
 pub mod node;
 pub mod open_loop;
 mod params;
