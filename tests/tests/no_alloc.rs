@@ -134,10 +134,10 @@ fn the_cia402_master_allocates_nothing_per_period() {
     // a virtual clock; frames cross at once; buffers reused, as the runner's are
     let (mut now, mut steps, mut counted) = (0u64, 0u64, 0u64);
     let (mut out, mut to_rig, mut to_ctrl) = (Vec::with_capacity(64), Vec::with_capacity(64), Vec::with_capacity(64));
-    let mut step_ctrl = |ctrl: &mut ControllerNode,
-                         f: &dyn Fn(&mut ControllerNode, &mut Vec<CanFrame>),
-                         out: &mut Vec<CanFrame>,
-                         steps: &mut u64| {
+    let step_ctrl = |ctrl: &mut ControllerNode,
+                     f: &dyn Fn(&mut ControllerNode, &mut Vec<CanFrame>),
+                     out: &mut Vec<CanFrame>,
+                     steps: &mut u64| {
         let before = allocations();
         f(ctrl, out);
         while let Some(e) = ctrl.poll_event() {
@@ -152,7 +152,7 @@ fn the_cia402_master_allocates_nothing_per_period() {
         if t_ctrl <= now {
             let n = step_ctrl(&mut ctrl, &|c, o| c.on_timer(now, o), &mut out, &mut steps);
             counted += if steps >= 1000 { n } else { 0 };
-            to_rig.extend(out.drain(..));
+            to_rig.append(&mut out);
         }
         if t_rig <= now {
             rig.on_timer(now, &mut to_ctrl);
@@ -162,11 +162,11 @@ fn the_cia402_master_allocates_nothing_per_period() {
                 rig.on_frame(now, &f, &mut to_ctrl);
             }
             while rig.poll_event().is_some() {}
-            let frames: Vec<CanFrame> = to_ctrl.drain(..).collect();
+            let frames: Vec<CanFrame> = std::mem::take(&mut to_ctrl);
             for f in &frames {
                 let n = step_ctrl(&mut ctrl, &|c, o| c.on_frame(now, f, o), &mut out, &mut steps);
                 counted += if steps >= 1000 { n } else { 0 };
-                to_rig.extend(out.drain(..));
+                to_rig.append(&mut out);
             }
         }
     }
