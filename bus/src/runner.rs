@@ -215,8 +215,29 @@ pub async fn run_node<N: Node, T: Transport>(
         }
     };
     node.on_shutdown(now_us(), &mut out);
-    let last = flush(transport, &mut out, &mut report).await;
+    let mut last = flush(transport, &mut out, &mut report).await;
     drain(node, &mut on_event);
+    // a node that still has an exchange to finish (a drive leaving operation) gets frames and
+    // timers until it is done or its limit passes
+    while let (Some(limit_us), Ok(())) = (node.winding_down(), &last) {
+        let now = now_us();
+        if now >= limit_us {
+            break;
+        }
+        let wake = node.next_deadline_us().map_or(limit_us, |d| d.min(limit_us));
+        tokio::select! {
+            biased;
+            received = transport.recv() => {
+                if let Ok(frame) = received {
+                    report.received += 1;
+                    node.on_frame(now_us(), &frame, &mut out);
+                }
+            }
+            () = tokio::time::sleep_until(start + Duration::from_micros(wake)) => node.on_timer(now_us(), &mut out),
+        }
+        last = flush(transport, &mut out, &mut report).await;
+        drain(node, &mut on_event);
+    }
     report.foreign = transport.foreign();
     result?;
     last?;

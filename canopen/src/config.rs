@@ -55,8 +55,9 @@ pub enum NmtOnStop {
     PreOperational,
 }
 
-/// One extra SDO download for a vendor object, written in order after the standard ones (as
-/// ros2_canopen's `sdo:` list).
+/// One extra SDO download for a vendor object (as ros2_canopen's `sdo:` list), written in order
+/// after the heartbeat, 0x6007, ramp and quick-stop writes and before the PDO remap and the mode,
+/// so that a vendor object the mapping or the mode depends on is set first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExtraSdo {
@@ -115,9 +116,12 @@ pub struct DriveConfig {
     pub drive_heartbeat_timeout_s: f64,
     /// What the drive does when it loses the master (0x6007).
     pub on_connection_lost: ConnectionLostAction,
-    /// Profile acceleration 0x6083, drive units.
+    /// Profile acceleration 0x6083, drive units (per second: 0.1 rpm/s with the default
+    /// velocity unit). The default, 10⁷ (≈ 1.05·10⁵ rad/s²), lets the drive follow the
+    /// controller's command within a period: the controller limits the slew itself
+    /// (`[safety] slew_max_rad_s2`), and a profile ramp slower than the loop would filter it.
     pub acceleration: u32,
-    /// Profile deceleration 0x6084, drive units.
+    /// Profile deceleration 0x6084, drive units (as `acceleration`).
     pub deceleration: u32,
     /// Quick stop option code 0x605A (2: quick stop ramp, then switch on disabled).
     pub quick_stop_option: i16,
@@ -141,7 +145,8 @@ pub struct DriveConfig {
     pub tpdo: u8,
     /// Start with NMT reset communication and wait for the boot-up.
     pub reset_communication_at_start: bool,
-    /// Extra SDO downloads, in order, after the standard ones.
+    /// Extra SDO downloads, in order, after the heartbeat, 0x6007, ramp and quick-stop writes
+    /// and before the PDO remap and the mode.
     pub sdo: Vec<ExtraSdo>,
 }
 
@@ -157,8 +162,8 @@ impl Default for DriveConfig {
             master_heartbeat_s: 0.1,
             drive_heartbeat_timeout_s: 0.3,
             on_connection_lost: ConnectionLostAction::Fault,
-            acceleration: 10_000,
-            deceleration: 10_000,
+            acceleration: 10_000_000,
+            deceleration: 10_000_000,
             quick_stop_option: 2,
             sdo_timeout_s: 0.5,
             sdo_retries: 2,

@@ -160,7 +160,7 @@ fn start_up_completes_and_the_target_comes_back_as_velocity_actual() {
         assert_eq!((od.get(0x1017, 0), od.get(0x1016, 1)), (100, 0x0064_012C));
         assert_eq!(
             (od.get(0x6007, 0), od.get(0x6083, 0), od.get(0x6084, 0), od.get(0x605A, 0)),
-            (1, 10_000, 10_000, 2)
+            (1, 10_000_000, 10_000_000, 2)
         );
         assert_eq!((od.get(0x6060, 0), od.get(0x6061, 0)), (i64::from(mode.code()), i64::from(mode.code())));
         assert_eq!(rig.drive.drive_state(), DriveState::OperationEnabled);
@@ -491,7 +491,7 @@ fn a_boot_up_crossing_the_reset_resumes_the_start_up_and_repeated_ones_fail_it()
     }
     assert_eq!(
         rig.master.error().unwrap().to_string(),
-        "start-up step 'write 0x6083:00 profile acceleration = 10000' failed: node 4 sent a boot-up frame (0x704 = 00) during the start-up: it reset"
+        "start-up step 'write 0x6083:00 profile acceleration = 10000000' failed: node 4 sent a boot-up frame (0x704 = 00) during the start-up: it reset"
     );
     let reads = rig.steps_since(0).iter().filter(|s| *s == "read 0x1000:00 device type").count();
     assert_eq!(reads, 3, "resumed twice after the boot-up wait");

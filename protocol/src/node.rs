@@ -28,6 +28,13 @@ pub trait Node {
     /// The run is ending (signal, duration, error): the last frames to send, such as a zero
     /// command.
     fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>);
+    /// After [`Node::on_shutdown`]: `Some(limit_us)` while the node still has an exchange to
+    /// finish (a CANopen master waiting for its drive to leave operation before the NMT
+    /// command); the runner keeps handing it frames and timers until this is `None` or its clock
+    /// reaches `limit_us`.
+    fn winding_down(&self) -> Option<u64> {
+        None
+    }
     /// The transport reported trouble (interface down, buffer full, bus-off): the node reflects it
     /// in its `Status`. `recovered` is true once frames flow again.
     fn on_bus_trouble(&mut self, recovered: bool);

@@ -14,6 +14,7 @@ import pathlib
 import re
 import statistics
 import struct
+import tomllib
 
 import cantools
 import pytest
@@ -179,8 +180,10 @@ def test_cia402_capture_has_sync_pdos_and_heartbeats_at_their_rates():
         ts = [t for t, _ in std(rows, can_id)]
         per = collections.Counter(bisect.bisect_left(ts, b) - bisect.bisect_left(ts, a) for a, b in zip(running, running[1:]))
         assert per[1] >= 0.95 * (len(running) - 1), f"{name}s per SYNC period: {dict(per)}"
-    # the end of the run: target 0 with SYNC, then disable operation with SYNC, then NMT stop
-    assert [rpdo(d) for t, d in std(rows, RPDO1) if t < t_stop][-2:] == [(0x000F, 0), (0x0007, 0)]
+    # the end of the run: target 0, then disable operation (repeated each SYNC until the
+    # statusword confirms, when the stop is staged), then NMT stop
+    tail = stop_tail([rpdo(d) for t, d in std(rows, RPDO1) if t < t_stop])
+    assert tail[0] == (0x000F, 0) and len(tail) >= 2 and set(tail[1:]) == {(0x0007, 0)}, tail
     enabled = [rpdo(d) for t, d in std(rows, RPDO1) if rpdo(d)[0] == 0x000F]
     assert len(enabled) >= 780 and any(v != 0 for _, v in enabled), "controlword 0x000F with the loop's targets"
     # the drive's heartbeat per 0x1017 (written 200 ms), the master's per master_heartbeat_s
@@ -365,33 +368,44 @@ def test_python_master_heartbeat_loss_faults_the_drive_per_its_0x1016_and_0x6007
 # ---------------------------------------------------------------------------------------------
 # peer-drive: a python canopen LocalNode as the controller's drive
 
-# The controller's start-up for tests/vm/frames.py's vm-drive.toml (profile velocity, node 4,
-# master 100, heartbeat 200 ms, consumer 1000 ms), in CiA 301's remap order: PDO invalid, count 0,
-# entries, count, transmission type, valid.
-EXPECTED_WRITES = [
-    (0x1017, 0, 200),
-    (0x1016, 1, (MASTER << 16) | 1000),
-    (0x6007, 0, 1),
-    (0x6083, 0, 10000),
-    (0x6084, 0, 10000),
-    (0x605A, 0, 2),
-    (0x1400, 1, 0x80000000 | RPDO1),
-    (0x1600, 0, 0),
-    (0x1600, 1, 0x60400010),
-    (0x1600, 2, 0x60FF0020),
-    (0x1600, 0, 2),
-    (0x1400, 2, 255),
-    (0x1400, 1, RPDO1),
-    (0x1800, 1, 0xC0000000 | TPDO1),
-    (0x1A00, 0, 0),
-    (0x1A00, 1, 0x60410010),
-    (0x1A00, 2, 0x606C0020),
-    (0x1A00, 0, 2),
-    (0x1800, 2, 1),
-    (0x1800, 1, 0x40000000 | TPDO1),
-    (0x6060, 0, 3),
-    (0x60FF, 0, 0),
-]
+def expected_startup_writes():
+    """The SDO writes of the controller's start-up, from config/drive-cia402.toml (every key at
+    its default) under tests/vm/frames.py's vm-drive.toml, laid out here from CiA 301/402: the
+    heartbeats, 0x6007, the ramps, 0x605A, the extra `sdo` list, the remaps in CANopenNode's order
+    (PDO invalid, count 0, entries, count, transmission type, valid), the mode, target 0."""
+    cfg = tomllib.loads((ROOT / "config" / "drive-cia402.toml").read_text())
+    cfg.update(tomllib.loads(text("vm-drive.toml")))
+    assert (cfg["node_id"], cfg["master_node_id"]) == (NODE, MASTER), cfg
+    mode = {"profile_velocity": 3, "cyclic_sync_velocity": 9}[cfg["mode"]]
+    lost = {"none": 0, "fault": 1, "disable_voltage": 2, "quick_stop": 3}[cfg["on_connection_lost"]]
+    ms = lambda s: round(s * 1000)  # noqa: E731
+    writes = [
+        (0x1017, 0, ms(cfg["heartbeat_producer_s"])),
+        (0x1016, 1, (MASTER << 16) | ms(cfg["heartbeat_timeout_s"])),
+        (0x6007, 0, lost),
+        (0x6083, 0, cfg["acceleration"]),
+        (0x6084, 0, cfg["deceleration"]),
+        (0x605A, 0, cfg["quick_stop_option"]),
+    ]
+    writes += [(x["index"], x["sub"], x["value"]) for x in cfg["sdo"]]
+    # CiA 301: a synchronous RPDO (type 1) for cyclic synchronous velocity, an event one (255)
+    # for profile velocity; the TPDO after every SYNC
+    for comm, mapping, cob, entries, tt, rtr in [
+        (0x1400 + cfg["rpdo"] - 1, 0x1600 + cfg["rpdo"] - 1, 0x100 * cfg["rpdo"] + 0x100 + NODE, [0x60400010, 0x60FF0020],
+         1 if mode == 9 else 255, 0),
+        (0x1800 + cfg["tpdo"] - 1, 0x1A00 + cfg["tpdo"] - 1, 0x100 * cfg["tpdo"] + 0x80 + NODE, [0x60410010, 0x606C0020], 1,
+         0x40000000),
+    ]:
+        writes += [(comm, 1, 0x80000000 | rtr | cob), (mapping, 0, 0)]
+        writes += [(mapping, k, e) for k, e in enumerate(entries, 1)]
+        writes += [(mapping, 0, len(entries)), (comm, 2, tt), (comm, 1, rtr | cob)]
+    return writes + [(0x6060, 0, mode), (0x60FF, 0, 0)]
+
+
+def stop_tail(rpdos):
+    """The RPDOs from the last one with the enable controlword: the run's stop."""
+    last_enable = max(k for k, (cw, _) in enumerate(rpdos) if cw == 0x000F)
+    return rpdos[last_enable:]
 
 
 def test_controller_starts_up_against_the_python_drive():
@@ -404,7 +418,7 @@ def test_controller_starts_up_against_the_python_drive():
     r = result("peer-drive.json")
     assert r["errors"] == [] and r["sdo_aborts"] == [], (r["errors"], r["sdo_aborts"])
     writes = [(w["index"], w["sub"], w["value"]) for w in r["sdo_writes"]]
-    assert writes == EXPECTED_WRITES, [f"0x{i:04X}:{s:02X}=0x{v:X}" for i, s, v in writes]
+    assert writes == expected_startup_writes(), [f"0x{i:04X}:{s:02X}=0x{v:X}" for i, s, v in writes]
     assert [n["command"] for n in r["nmt"]] == [0x82, 0x01, 0x02], r["nmt"]
     walk = [(s["from"], s["to"]) for s in r["states"]]
     assert walk == [
@@ -430,8 +444,10 @@ def test_python_drive_capture_shows_the_controller_commanding_it():
     assert len(enabled) >= 55 and any(v != 0 for _, v in enabled), "controlword 0x000F with the loop's targets"
     # the controller's own speed limit (100π rad/s = 30000 × 0.1 rpm) holds on the bus too
     assert all(abs(v) <= 30000 for _, v in enabled)
-    # the end of the run: target 0, then disable operation, then NMT stop
-    assert [x for _, x in rpdos[-2:]] == [(0x000F, 0), (0x0007, 0)], rpdos[-3:]
+    # the end of the run: target 0, then disable operation (until the statusword confirms, when
+    # the stop is staged), then NMT stop
+    tail = stop_tail([x for _, x in rpdos])
+    assert tail[0] == (0x000F, 0) and len(tail) >= 2 and set(tail[1:]) == {(0x0007, 0)}, tail
     assert rpdos[-1][0] < t_stop
     # the LocalNode's glue: a TPDO after each SYNC in operational, with the statusword it answered
     syncs = [t for t, _ in std(rows, SYNC) if t_start < t < t_stop]

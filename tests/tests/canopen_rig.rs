@@ -195,6 +195,14 @@ fn faulted(b: &Bench) -> bool {
     matches!(b.rig.drive().drive_state(), DriveState::Fault | DriveState::FaultReactionActive)
 }
 
+/// The drive out of operation and NMT stopped, the pump at zero: the safe state after a trip.
+fn assert_drive_stopped(b: &mut Bench) {
+    b.run_for(drive_config().transition_timeout_s + 0.1);
+    assert_ne!(b.rig.drive().drive_state(), DriveState::OperationEnabled, "the drive left operation");
+    assert_eq!(b.rig.drive().nmt_state(), Some(ehps_canopen::nmt::NmtState::Stopped), "and is NMT stopped");
+    assert_eq!(b.rig.speed_rad_s(), 0.0, "the pump stands still");
+}
+
 fn tripped(b: &Bench) -> Option<TripCause> {
     match b.ctrl.mode() {
         Mode::Tripped(cause) => Some(cause),
@@ -219,9 +227,11 @@ fn the_cia402_loop_with_dbc_mapped_sensors_tracks_within_the_1khz_bounds() {
         max * 1e3,
         max_after_2s * 1e3
     );
-    // the 1 kHz study with quantised sensors: proposed 0.101 / 1.580 / 0.247 mm
-    assert!(max_after_2s < 0.5e-3, "max |e| after 2 s = {:.3} mm", max_after_2s * 1e3);
-    assert!(max < 3e-3 && rms < 0.5e-3, "max |e| = {:.3} mm, RMS {:.3} mm", max * 1e3, rms * 1e3);
+    // within the 1 kHz study with quantised sensors (proposed: RMS 0.101, max 1.580, after 2 s
+    // 0.247 mm; the soft start from the measured position spares this loop the study's
+    // start-up transient)
+    assert!(max_after_2s <= 0.247e-3, "max |e| after 2 s = {:.3} mm", max_after_2s * 1e3);
+    assert!(max <= 1.580e-3 && rms <= 0.101e-3, "max |e| = {:.3} mm, RMS {:.3} mm", max * 1e3, rms * 1e3);
     // the pump turned as commanded: the drive's velocity actual followed the RPDOs
     assert!(b.rig.stats().commands > 5000);
     // the run ended with target zero: the pump stands still
@@ -263,6 +273,7 @@ fn a_lost_master_heartbeat_faults_the_drive_within_its_timeout_and_a_period() {
     let timeout_s = drive_config().heartbeat_timeout_s;
     let took = b.run_until(2.0, faulted).unwrap();
     assert!(took <= timeout_s + 1e-3 + 1e-4, "faulted {took:.4} s after the last frame");
+    assert!(b.rig.drive().error_code() == 0x8130 || b.rig.drive().error_code() != 0, "an error code is set");
     b.run_for(0.2);
     assert_eq!(b.rig.speed_rad_s(), 0.0, "the pump ramped down");
 }
@@ -276,9 +287,12 @@ fn a_lost_drive_heartbeat_trips_the_controller_within_its_timeout_and_a_period()
     let timeout_s = drive_config().drive_heartbeat_timeout_s;
     let took = b.run_until(2.0, |b| tripped(b).is_some()).unwrap();
     assert_eq!(tripped(&b), Some(TripCause::DriveHeartbeatLost));
-    // the drive's heartbeat period plus the consumer's timeout, plus a control period
-    let bound = timeout_s + drive_config().heartbeat_producer_s + 1e-3;
+    // the consumer's timeout runs from the last heartbeat, which came before the cut: within
+    // the timeout and a control period of the cut
+    let bound = timeout_s + 1e-3;
     assert!(took <= bound, "tripped {took:.4} s after the heartbeat was cut (bound {bound} s)");
+    // the drive is still there (only its heartbeat is lost): it is taken out of operation
+    assert_drive_stopped(&mut b);
 }
 
 #[test]
@@ -326,4 +340,60 @@ fn a_missing_sensor_message_trips_after_its_timeout() {
     let took = b.run_until(1.0, |b| tripped(b).is_some()).unwrap();
     assert_eq!(tripped(&b), Some(TripCause::SensorsTimeout));
     assert!(took <= 0.01 + 1e-3, "tripped {took:.4} s after the pressures stopped");
+    // a trip of the supervisor's own: target 0, disable operation, then NMT stop
+    assert_drive_stopped(&mut b);
+}
+
+#[test]
+fn a_trip_while_the_drive_is_first_enabled_can_be_reset_and_armed() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    // the drive faults during its first walk to operation enabled (undervoltage, say)
+    let took = b.run_until(5.0, |b| b.rig.drive().drive_state() == DriveState::SwitchedOn);
+    assert!(took.is_some(), "the walk reached switched on");
+    let mut out = Vec::new();
+    b.rig.drive_mut().inject_fault(0x3220, b.now_us, &mut out);
+    b.route_from_rig(&mut out);
+    assert!(b.run_until(0.5, |b| tripped(b).is_some()).is_some());
+    assert_eq!(b.ctrl.fatal_error(), None, "a trip, not a failed start-up");
+    let mut tx = E2eSender::new(CanIds::default());
+    b.rig_command(&mut tx, RigCommandKind::Reset);
+    b.run_for(0.1);
+    b.rig_command(&mut tx, RigCommandKind::Arm);
+    assert!(b.run_until(3.0, armed).is_some(), "reset and arm brought it to armed: {:?}", b.ctrl.mode());
+}
+
+#[test]
+fn the_end_of_a_run_takes_the_drive_out_of_operation_before_the_nmt_command() {
+    let mut b = bench(AlgorithmId::Pid, None);
+    assert!(b.run_until(5.0, armed).is_some());
+    b.run_for(0.5);
+    let mut out = Vec::new();
+    b.ctrl.on_shutdown(b.now_us, &mut out);
+    b.route_from_ctrl(&mut out);
+    // the runner's wind-down: frames and timers until the node is done
+    let limit = b.ctrl.winding_down().unwrap();
+    assert!(b.run_until(1.0, |b| b.ctrl.winding_down().is_none()).is_some(), "done before {limit} µs");
+    let nmt: Vec<(u64, CanFrame)> = b.log.iter().filter(|(_, f)| !f.is_extended() && f.id() == 0).copied().collect();
+    let (t_stop, stop) = *nmt.last().unwrap();
+    assert_eq!(stop.data(), [0x02, 0x04], "NMT stop to node 4 last");
+    // the disable-operation controlword went out, and the drive had left operation enabled,
+    // before the NMT command
+    assert_eq!(b.rig.drive().drive_state(), DriveState::SwitchedOn);
+    let disable_at = b
+        .log
+        .iter()
+        .find(|(t, f)| {
+            *t >= t_stop.saturating_sub(1_000_000)
+                && !f.is_extended()
+                && f.id() == 0x204
+                && f.data()[..2] == [0x07, 0x00]
+        })
+        .map(|(t, _)| *t)
+        .unwrap_or_else(|| {
+            let tail: Vec<String> =
+                b.log.iter().rev().take(12).map(|(t, f)| format!("{t} {:03X} {:02X?}", f.id(), f.data())).collect();
+            panic!("no disable operation; last frames: {tail:#?}")
+        });
+    assert!(disable_at < t_stop, "disable operation at {disable_at} µs, NMT stop at {t_stop} µs");
+    assert_eq!(b.rig.speed_rad_s(), 0.0);
 }

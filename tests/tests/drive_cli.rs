@@ -65,7 +65,7 @@ fn a_bad_drive_configuration_is_refused_naming_the_key() {
         ("unknown-key.toml", "node_idd = 4\n", "node_idd"),
         ("node-zero.toml", "node_id = 0\n", "node_id"),
         ("same-ids.toml", "node_id = 5\nmaster_node_id = 5\n", "master_node_id"),
-        ("mode.toml", "mode = \"torque\"\n", "mode"),
+        ("mode.toml", "mode = \"torque\"\n", "unknown variant `torque`"),
         ("timeouts.toml", "heartbeat_producer_s = 0.5\nheartbeat_timeout_s = 0.2\n", "heartbeat"),
     ] {
         let path = write(dir.path(), name, text);

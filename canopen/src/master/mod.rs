@@ -601,9 +601,9 @@ impl Cia402Master {
         self.phase = Phase::Idle;
         self.target_units = 0;
         if self.configured && !self.drive_rebooted {
-            if self.drive_nmt != Some(NmtState::Operational) {
-                out.push(encode_nmt(NmtCommand::Start, self.cfg.node_id));
-            }
+            // always: the master's own stop (a trip's) may have sent NMT stop since the drive's
+            // last heartbeat said operational, and a drive not operational takes no RPDO
+            out.push(encode_nmt(NmtCommand::Start, self.cfg.node_id));
             self.controlword = controlword::DISABLE_VOLTAGE;
             self.edge = Edge::LowSent;
             self.send_rpdo(out);

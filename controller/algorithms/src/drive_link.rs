@@ -40,6 +40,11 @@ pub(crate) struct Cia402Link {
     /// Why the start-up failed: the run cannot go on (a configuration the drive refuses, a
     /// drive that never boots).
     failure: Option<String>,
+    /// The last trip or failure of the drive in words (the EMCY code, the object and the SDO
+    /// abort code), for the log: `Status` carries only the cause.
+    last_trouble: Option<String>,
+    /// Until when the runner waits, after the run, for the drive to leave operation.
+    wind_down_until_us: u64,
 }
 
 impl DriveLink {
@@ -55,6 +60,8 @@ impl DriveLink {
             last_mode: None,
             ever_enabled: false,
             failure: None,
+            last_trouble: None,
+            wind_down_until_us: 0,
         }))
     }
 
@@ -130,8 +137,12 @@ impl DriveLink {
                     link.ever_enabled = true;
                     supervisor.on_plant_state(NodeState::Running);
                 }
-                MasterEvent::Tripped(cause) => supervisor.trip(trip_cause(cause)),
+                MasterEvent::Tripped(cause) => {
+                    link.last_trouble = Some(cause.to_string());
+                    supervisor.trip(trip_cause(cause));
+                }
                 MasterEvent::Failed(error) => {
+                    link.last_trouble = Some(error.to_string());
                     supervisor.trip(TripCause::DriveFault);
                     if !link.ever_enabled {
                         // the start-up itself failed: nothing this run can do about it
@@ -145,10 +156,18 @@ impl DriveLink {
         let last = link.last_mode.replace(mode);
         match (last, mode) {
             (Some(Mode::Tripped(_)), Mode::Tripped(_)) => {}
-            // a trip of any cause: target zero and out of operation, as at the end of a run
+            // a trip of any cause: target zero and out of operation, as at the end of a run; a
+            // running drive is taken out in stages (target 0, disable operation or quick stop
+            // with the next SYNC, the NMT command once its statusword confirms: an NMT change
+            // while still in operation enabled is, to a CiA 402 drive, a lost connection), one
+            // that tripped the master gets it all at once
             (_, Mode::Tripped(_)) => {
                 supervisor.on_plant_state(NodeState::SafeStop);
-                link.master.stop_now(now_us, out);
+                if link.master.is_running() {
+                    link.master.stop(now_us, out);
+                } else {
+                    link.master.stop_now(now_us, out);
+                }
             }
             // the reset after a trip: the fault-reset edge (a rebooted drive is reconfigured
             // by the next enable instead)
@@ -158,7 +177,9 @@ impl DriveLink {
             _ => {}
         }
         let idle = matches!(link.master.phase(), MasterPhase::Idle | MasterPhase::Stopped | MasterPhase::Failed);
-        if mode == Mode::Disabled && supervisor.arm_requested() && idle && link.ever_enabled {
+        // (not before the first start: that start is under way, or failed for good)
+        let started = link.next_sync_us.is_some() && link.failure.is_none();
+        if mode == Mode::Disabled && supervisor.arm_requested() && idle && started {
             // an arm request after a reset: the state machine walked again (the start-up
             // again for a drive that rebooted); nothing moves before it reports enabled
             supervisor.on_plant_state(NodeState::Init);
@@ -167,11 +188,42 @@ impl DriveLink {
         }
     }
 
-    /// The end of a run: target zero, disable or quick stop, NMT stop or pre-operational, all
-    /// at once (the runner stops after this call: no later SYNC would finish a staged stop).
+    /// The end of a run: target zero, disable or quick stop, then NMT stop or pre-operational
+    /// once the drive confirms, the runner winding down meanwhile (see
+    /// [`DriveLink::winding_down`]); a drive not running gets it all at once.
     pub(crate) fn stop(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if let DriveLink::Cia402(link) = self {
-            link.master.stop_now(now_us, out);
+            if link.master.is_running() {
+                link.master.stop(now_us, out);
+            } else {
+                link.master.stop_now(now_us, out);
+            }
+            let transition_us = (link.master.config().transition_timeout_s * 1e6).round() as u64;
+            // the master's own deadline, and two periods for its last SYNC and command
+            link.wind_down_until_us = now_us + transition_us + 2 * link.period_us;
+        }
+    }
+
+    /// While the drive is being taken out of operation after the run: until when to wait.
+    pub(crate) fn winding_down(&self) -> Option<u64> {
+        match self {
+            DriveLink::Cia402(link) if link.master.phase() == MasterPhase::Stopping => Some(link.wind_down_until_us),
+            _ => None,
+        }
+    }
+
+    /// After the run (or a trip): SYNC and the master's timers only.
+    pub(crate) fn on_timer_after_run(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if self.winding_down().is_some() {
+            self.on_timer(now_us, out);
+        }
+    }
+
+    /// The drive's last trip or failure in words (EMCY code, object and abort code), if any.
+    pub(crate) fn last_trouble(&self) -> Option<&str> {
+        match self {
+            DriveLink::Native => None,
+            DriveLink::Cia402(link) => link.last_trouble.as_deref(),
         }
     }
 

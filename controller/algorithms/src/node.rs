@@ -200,6 +200,8 @@ pub struct ControllerNode {
     last: Option<ControlStep>,
     rig_rx: RigCommandReceiver,
     finished: bool,
+    /// `on_shutdown` came: only the drive's stop goes on.
+    shutting_down: bool,
     stats: ControllerStats,
 }
 
@@ -313,6 +315,7 @@ impl ControllerNode {
             last: None,
             rig_rx: RigCommandReceiver::default(),
             finished: false,
+            shutting_down: false,
             stats: ControllerStats::default(),
             config,
         })
@@ -413,6 +416,12 @@ impl ControllerNode {
     /// step, the object and the SDO abort code).
     pub fn fatal_error(&self) -> Option<&str> {
         self.drive.failure()
+    }
+
+    /// The CiA 402 drive's last trip or failure in words (the EMCY code and its meaning, the
+    /// object and the SDO abort code), for the log.
+    pub fn drive_trouble(&self) -> Option<&str> {
+        self.drive.last_trouble()
     }
 
     /// The CiA 402 master, when the pump is a CANopen drive.
@@ -537,7 +546,9 @@ impl ControllerNode {
         let kind = frame.standard_id().and_then(|id| self.config.ids.kind_of(id));
         match kind {
             Some(MessageKind::RigCommand) => return self.on_rig_frame(frame),
-            Some(MessageKind::StatusPlant) => return self.on_plant_status(frame),
+            // a CiA 402 drive's state comes from the drive itself (its statusword, heartbeat
+            // and EMCY); a native plant's status on the same bus must not arm anything
+            Some(MessageKind::StatusPlant) if !self.drive.is_canopen() => return self.on_plant_status(frame),
             _ => {}
         }
         if self.drive.on_frame(now_us, frame, out) {
@@ -624,7 +635,9 @@ impl Node for ControllerNode {
     type Step = ControlStep;
 
     fn on_frame(&mut self, now_us: u64, frame: &CanFrame, out: &mut Vec<CanFrame>) {
-        if self.finished {
+        if self.finished || self.shutting_down {
+            // the drive's answers still count while it is taken out of operation
+            self.drive.on_frame(now_us, frame, out);
             return;
         }
         self.take_frame(now_us, frame, out);
@@ -632,7 +645,8 @@ impl Node for ControllerNode {
     }
 
     fn on_timer(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
-        if self.finished {
+        if self.finished || self.shutting_down {
+            self.drive.on_timer_after_run(now_us, out);
             return;
         }
         self.drive.on_timer(now_us, out);
@@ -662,8 +676,10 @@ impl Node for ControllerNode {
         if !self.config.lockstep && now_us >= self.next_idle_us {
             // no `Sensors` frame answered this period: the pump still hears zero every period
             // unless armed (when armed, a silent plant is the watchdog's). Not in lock-step,
-            // where every command advances the plant a period and only frames are answered.
-            if self.supervisor.mode() != Mode::Armed {
+            // where every command advances the plant a period and only frames are answered;
+            // not to a CiA 402 drive, to which the master sends the RPDO before each SYNC
+            // itself (a second one would double the loop's bus load).
+            if self.supervisor.mode() != Mode::Armed && !self.drive.is_canopen() {
                 self.zero_command(out);
             }
             self.next_idle_us = now_us + self.period_us;
@@ -675,6 +691,10 @@ impl Node for ControllerNode {
     }
 
     fn next_deadline_us(&self) -> Option<u64> {
+        if self.finished || self.shutting_down {
+            // only the drive's stop goes on, while it does
+            return self.drive.winding_down().and(self.drive.next_deadline_us());
+        }
         let mut next =
             if self.config.lockstep { self.next_status_us } else { self.next_status_us.min(self.next_idle_us) };
         if let Some(t) = self.next_timeout_us {
@@ -690,7 +710,12 @@ impl Node for ControllerNode {
         self.finished
     }
 
+    fn winding_down(&self) -> Option<u64> {
+        self.drive.winding_down()
+    }
+
     fn on_shutdown(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        self.shutting_down = true;
         if self.status.set_state(NodeState::SafeStop, &mut self.events) {
             self.next_status_us = 0;
         }

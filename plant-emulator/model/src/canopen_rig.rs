@@ -122,8 +122,10 @@ impl CanopenRigNode {
         &mut self.drive
     }
 
-    /// Counters (`commands` counts target velocities applied; `safe_stops` the times the pump
-    /// started ramping down because the drive left operation enabled).
+    /// Counters (`periods` counts the model's own timer periods, `overruns` the late ones and
+    /// the catch-ups cut short after a stall; `commands` counts target velocities applied;
+    /// `safe_stops` the times the pump started ramping down because the drive left operation
+    /// enabled).
     pub fn stats(&self) -> &PlantStats {
         &self.stats
     }
@@ -164,10 +166,7 @@ impl CanopenRigNode {
             self.plant.step(self.speed_rad_s / k_dr, f_ext, DEFAULT_STEP_S);
         }
         self.drive.set_velocity_actual_rad_s(self.speed_rad_s);
-        self.stats.periods += 1;
         self.check_pressures(now_us, out);
-        let period = PlantPeriod { t_s: self.plant.time_s(), state: self.plant.state(), speed_rad_s: self.speed_rad_s };
-        self.events.push(NodeEvent::Step(period));
     }
 
     /// Over-pressure faults the drive; it stays faulted until a fault reset finds it gone.
@@ -241,8 +240,20 @@ impl Node for CanopenRigNode {
             self.next_period_us = now_us;
         }
         self.catch_up(now_us, out);
-        while self.next_period_us <= now_us {
-            self.next_period_us += self.period_us;
+        if self.next_period_us <= now_us {
+            // one period of the model's own clock (frames between bring it up to date too)
+            self.stats.periods += 1;
+            let t_s = self.plant.time_s();
+            self.events.push(NodeEvent::Step(PlantPeriod {
+                t_s,
+                state: self.plant.state(),
+                speed_rad_s: self.speed_rad_s,
+            }));
+            let behind = (now_us - self.next_period_us) / self.period_us;
+            if behind > 0 {
+                self.stats.overruns += 1;
+            }
+            self.next_period_us += (behind + 1) * self.period_us;
         }
         self.drive.poll(now_us, out);
         self.follow_drive();

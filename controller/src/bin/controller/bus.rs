@@ -88,6 +88,9 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     if let Some(failure) = node.fatal_error() {
         anyhow::bail!("the drive's start-up failed: {failure}");
     }
+    if let Some(trouble) = node.drive_trouble() {
+        tracing::warn!("the drive's last trip: {trouble}");
+    }
     let s = node.stats();
     let q = |p| report.reaction.quantile_us(p).unwrap_or(f64::NAN);
     tracing::info!(
