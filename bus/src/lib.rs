@@ -62,7 +62,8 @@ pub trait Transport {
 /// its socket.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct ForeignCounts {
-    /// Extended-ID data frames received (J1939, vendor sensors): passed on, not dropped.
+    /// Extended-ID data frames received (J1939, vendor sensors); only those asked for
+    /// ([`SocketCan::pass_extended`]) are passed on.
     pub extended: u64,
     /// Remote frames.
     pub remote: u64,

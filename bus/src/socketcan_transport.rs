@@ -1,10 +1,11 @@
 //! SocketCAN through the socketcan crate's tokio socket: any interface (`vcan0`, `can0`), error
 //! frames enabled so that bus-off and error-passive states reach the logs and `Status`.
 //!
-//! Foreign traffic is not trouble: on a bus shared with J1939 or CANopen devices, remote frames are
-//! counted and dropped here, and extended-ID frames counted and passed on (the user's sensors may
-//! be among them; a node ignores identifiers it does not know), never reported as errors (which
-//! would make the runner back off). Error frames are counted and reported (`BusError::ErrorFrame`, shown as
+//! Foreign traffic is not trouble: on a bus shared with J1939 or CANopen devices, remote frames and
+//! the extended-ID frames nobody asked for are counted and dropped here, never reported as errors
+//! (which would make the runner back off); the extended identifiers a node reads (its sensor
+//! map's, [`SocketCan::pass_extended`]) are counted and passed on. Dropping the rest here, not in
+//! the node, keeps a flood of them from costing a runner wake-up each. Error frames are counted and reported (`BusError::ErrorFrame`, shown as
 //! `BUS_ERROR` in `Status`), but the socket is fine and is not reopened.
 
 use ehps_protocol::CanFrame;
@@ -19,6 +20,8 @@ pub struct SocketCan {
     interface: String,
     socket: CanSocket,
     foreign: ForeignCounts,
+    /// The 29-bit identifiers passed on; every other extended frame is dropped.
+    pass_extended: Vec<u32>,
 }
 
 impl SocketCan {
@@ -27,7 +30,18 @@ impl SocketCan {
         let open_error = |source| BusError::Open { interface: interface.to_string(), source };
         let socket = CanSocket::open(interface).map_err(open_error)?;
         socket.set_error_filter_accept_all().map_err(open_error)?;
-        Ok(Self { interface: interface.to_string(), socket, foreign: ForeignCounts::default() })
+        Ok(Self {
+            interface: interface.to_string(),
+            socket,
+            foreign: ForeignCounts::default(),
+            pass_extended: Vec::new(),
+        })
+    }
+
+    /// Passes on extended frames with these 29-bit identifiers (a sensor map's); the others are
+    /// still counted and dropped.
+    pub fn pass_extended(&mut self, ids: &[u32]) {
+        self.pass_extended = ids.to_vec();
     }
 
     fn io(&self, source: std::io::Error) -> BusError {
@@ -59,8 +73,10 @@ impl Transport for SocketCan {
             match classify(frame) {
                 Incoming::Frame(f) => {
                     if f.is_extended() {
-                        // counted, and passed on: a node uses those its sensor map names
                         self.foreign.extended += 1;
+                        if !self.pass_extended.contains(&f.id()) {
+                            continue;
+                        }
                     }
                     return Ok(f);
                 }
@@ -74,7 +90,8 @@ impl Transport for SocketCan {
     }
 
     async fn recover(&mut self) -> Result<(), BusError> {
-        let fresh = Self::open(&self.interface)?;
+        let mut fresh = Self::open(&self.interface)?;
+        fresh.pass_extended = std::mem::take(&mut self.pass_extended);
         let foreign = self.foreign;
         *self = fresh;
         self.foreign = ForeignCounts { reopens: foreign.reopens + 1, ..foreign };

@@ -43,6 +43,12 @@ impl BusArgs {
     /// so are send-side faults for a program that sends nothing (`sends_frames` false: the
     /// gateway), which would do nothing.
     pub fn open(&self, sends_frames: bool) -> anyhow::Result<RigTransport> {
+        self.open_passing(sends_frames, &[])
+    }
+
+    /// The same, passing on the extended frames with these 29-bit identifiers (the sensor map's
+    /// messages); other extended frames are counted and dropped in the transport.
+    pub fn open_passing(&self, sends_frames: bool, extended_ids: &[u32]) -> anyhow::Result<RigTransport> {
         let faults = self.fault_config()?;
         if !sends_frames && faults.any() && faults.side == FaultSide::Send {
             let file = self.faults.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
@@ -50,7 +56,9 @@ impl BusArgs {
                 "{file}: this program sends nothing; set side = \"receive\" to inject faults into what it reads"
             )));
         }
-        let bus = AnyTransport::SocketCan(SocketCan::open(&self.bus).map_err(open_error)?);
+        let mut socket = SocketCan::open(&self.bus).map_err(open_error)?;
+        socket.pass_extended(extended_ids);
+        let bus = AnyTransport::SocketCan(socket);
         Recorder::new(FaultInjector::new(bus, faults), self.record.as_deref()).map_err(|e| usage(e.to_string()))
     }
 
@@ -62,12 +70,23 @@ impl BusArgs {
         node: &mut N,
         on_event: impl FnMut(ehps_protocol::NodeEvent<N::Step>),
     ) -> anyhow::Result<RunReport> {
+        self.run_until_signal_passing(node, on_event, &[])
+    }
+
+    /// The same, passing on the extended frames with these 29-bit identifiers (see
+    /// [`BusArgs::open_passing`]).
+    pub fn run_until_signal_passing<N: Node>(
+        &self,
+        node: &mut N,
+        on_event: impl FnMut(ehps_protocol::NodeEvent<N::Step>),
+        extended_ids: &[u32],
+    ) -> anyhow::Result<RunReport> {
         let runtime = tokio::runtime::Builder::new_current_thread()
             .enable_all()
             .build()
             .map_err(|source| BusError::Io { interface: self.bus.clone(), source })?;
         runtime.block_on(async {
-            let mut transport = self.open(true)?;
+            let mut transport = self.open_passing(true, extended_ids)?;
             tracing::info!(bus = %self.bus, "running");
             let report = run_node(node, &mut transport, shutdown_signal(), on_event).await?;
             transport.flush()?;

@@ -229,7 +229,9 @@ fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::R
         .build()
         .context("starting the runtime")?;
     runtime.block_on(async {
-        let mut transport = bus.open(false)?;
+        // the sensor map's 29-bit messages are decoded; other extended frames stop in the transport
+        let extended: Vec<u32> = config.telemetry.sensor_map.messages().filter(|m| m.extended).map(|m| m.id).collect();
+        let mut transport = bus.open_passing(false, &extended)?;
         let session = zenoh::open(zenoh).await.map_err(|e| usage(format!("zenoh: {e}")))?;
         tracing::info!(
             bus = %bus.bus,

@@ -65,6 +65,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let native = ControllerIo::native(&config).map_err(usage)?;
     let sensors = args.drive.sensor_map(|| Ok(native.sensors))?;
     let drive = args.drive.drive_config()?.map_or(DriveSpec::Native, DriveSpec::Cia402);
+    // the map's 29-bit messages reach the node; other extended frames stop in the transport
+    let extended: Vec<u32> = sensors.messages().filter(|m| m.extended).map(|m| m.id).collect();
     let io = ControllerIo { sensors, drive };
     let mut node = ControllerNode::with_io(
         algorithm,
@@ -84,7 +86,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         drive = ?args.drive.drive,
         "controller (disabled until armed)"
     );
-    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
+    let report = args.bus.run_until_signal_passing(&mut node, ehps_cli::bus::log_event, &extended)?;
     if let Some(failure) = node.fatal_error() {
         anyhow::bail!("the drive's start-up failed: {failure}");
     }
