@@ -150,7 +150,10 @@ sleep 0.3
 P=$!
 timeout 60 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 3 --arm --node-config "$OUT/vm-ctrl-node.toml" > "$OUT/ext-flood-ctrl.txt" 2>&1 &
 C=$!
-sleep 0.5
+# the floods start once the controller is on the bus and armed (its start-up takes this VM up to
+# a second: a fixed sleep let the first frames go by before its socket was open)
+i=0
+while [ $i -lt 100 ] && ! grep -q "state disabled -> running" "$OUT/ext-flood-ctrl.txt"; do sleep 0.05; i=$((i + 1)); done
 cangen vcan0 -e -g 1 -n 2000 &
 G=$!
 cangen vcan0 -R -g 10 -n 150 &
