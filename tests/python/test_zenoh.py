@@ -88,7 +88,12 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     assert len(sensors) > 100
     assert all(0.0 <= s["x_m"] <= 0.5 and s["p1_pa"] > 0 for s in sensors)
     assert all(abs(c["speed_rad_s"]) <= 100 * 3.1416 + 1e-6 for c in seen["ehps/pytest/command"])
-    assert all(abs(d["error_m"]) < 0.01 for d in seen["ehps/pytest/controller"])
+    # the loop tracks (the deterministic bounds are the Rust tests'): this demo runs in real time
+    # on a 2-vCPU VM whose stalls of tens of ms can kick one sample, so the median and the 99th
+    # percentile are judged, and the metrics are shown when they fail
+    errors = sorted(abs(d["error_m"]) for d in seen["ehps/pytest/controller"])
+    metrics = (tmp_path / "metrics.json").read_text() if (tmp_path / "metrics.json").exists() else "no metrics.json"
+    assert errors[len(errors) // 2] < 1e-3 and errors[int(len(errors) * 0.99)] < 5e-3, (errors[-5:], metrics)
     assert 0.1 < seen["ehps/pytest/bus"][-1]["bus_load"] < 0.35
     assert seen["ehps/pytest/raw"][0].split()[1] == "inproc"
     assert (tmp_path / "tracking.png").exists() and (tmp_path / "metrics.json").exists()
