@@ -181,7 +181,9 @@ while [ $i -lt "$TRIALS" ]; do
   P=$!
   "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > /dev/null 2>&1 &
   C=$!
-  sleep 1.5
+  # long enough for both to start in this VM (the binaries load over 9p; up to a second) and
+  # for the controller to arm (ten frames at 20 Hz)
+  sleep 2.5
   if [ $VICTIM = plant ]; then kill -KILL $P; else kill -KILL $C; fi
   sleep 0.6
   kill -TERM $P $C 2> /dev/null
