@@ -562,10 +562,7 @@ impl Cia402Master {
         }
         if let Phase::Stopping { stage: stage @ StopStage::TargetZero, .. } = &mut self.phase {
             *stage = StopStage::Leave;
-            self.controlword = match self.cfg.stop {
-                StopAction::DisableOperation => controlword::DISABLE_OPERATION,
-                StopAction::QuickStop => controlword::QUICK_STOP,
-            };
+            self.controlword = self.leave_controlword();
             self.send_rpdo(out);
         }
     }
@@ -632,6 +629,14 @@ impl Cia402Master {
         }
     }
 
+    /// The controlword that takes the drive out of operation enabled, per `stop`.
+    fn leave_controlword(&self) -> u16 {
+        match self.cfg.stop {
+            StopAction::DisableOperation => controlword::DISABLE_OPERATION,
+            StopAction::QuickStop => controlword::QUICK_STOP,
+        }
+    }
+
     /// The whole stop at once, for the safe state now (a trip of the controller, a lost drive)
     /// or a master about to go away (the end of a run, a signal), when no later SYNC would
     /// finish a staged [`Cia402Master::stop`]: target 0 with SYNC, disable operation or quick
@@ -646,10 +651,7 @@ impl Cia402Master {
             self.target_units = 0;
             self.send_rpdo(out);
             out.push(encode_sync(None));
-            self.controlword = match self.cfg.stop {
-                StopAction::DisableOperation => controlword::DISABLE_OPERATION,
-                StopAction::QuickStop => controlword::QUICK_STOP,
-            };
+            self.controlword = self.leave_controlword();
             self.send_rpdo(out);
             out.push(encode_sync(None));
             self.finish_stop(true, out);

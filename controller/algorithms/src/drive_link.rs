@@ -47,6 +47,18 @@ pub(crate) struct Cia402Link {
     wind_down_until_us: u64,
 }
 
+impl Cia402Link {
+    /// Out of operation: a running drive in stages (see [`Cia402Master::stop`]), any other all at
+    /// once ([`Cia402Master::stop_now`]).
+    fn leave_operation(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if self.master.is_running() {
+            self.master.stop(now_us, out);
+        } else {
+            self.master.stop_now(now_us, out);
+        }
+    }
+}
+
 impl DriveLink {
     pub(crate) fn cia402(master: Cia402Master, period_us: u64) -> Self {
         let n = master.config().node_id;
@@ -163,11 +175,7 @@ impl DriveLink {
             // that tripped the master gets it all at once
             (_, Mode::Tripped(_)) => {
                 supervisor.on_plant_state(NodeState::SafeStop);
-                if link.master.is_running() {
-                    link.master.stop(now_us, out);
-                } else {
-                    link.master.stop_now(now_us, out);
-                }
+                link.leave_operation(now_us, out);
             }
             // the reset after a trip: the fault-reset edge (a rebooted drive is reconfigured
             // by the next enable instead)
@@ -193,11 +201,7 @@ impl DriveLink {
     /// [`DriveLink::winding_down`]); a drive not running gets it all at once.
     pub(crate) fn stop(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
         if let DriveLink::Cia402(link) = self {
-            if link.master.is_running() {
-                link.master.stop(now_us, out);
-            } else {
-                link.master.stop_now(now_us, out);
-            }
+            link.leave_operation(now_us, out);
             let transition_us = (link.master.config().transition_timeout_s * 1e6).round() as u64;
             // the master's own deadline, and two periods for its last SYNC and command
             link.wind_down_until_us = now_us + transition_us + 2 * link.period_us;
