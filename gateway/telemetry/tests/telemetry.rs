@@ -39,6 +39,42 @@ async fn connected(sub: &zenoh::Session, rig: &str) {
     panic!("the gateway's liveliness token never showed up");
 }
 
+/// The gateway's liveliness token reaching the subscriber's session does not mean the subscriber's
+/// declaration has reached the gateway's (Zenoh propagates them independently): frames published
+/// before it are not routed to it. So send a frame no config knows until the subscriber hears it,
+/// then let the bus window that counted it close, and return the gateway's frame count and its
+/// (cumulative) frame classes then, so the script's frames are told apart from the probes.
+async fn heard(
+    sub: &zenoh::pubsub::Subscriber<zenoh::handlers::FifoChannelHandler<zenoh::sample::Sample>>,
+    script: &mut ehps_bus::InProcessEndpoint,
+    rig: &str,
+    counters: &GatewayCounters,
+) -> (u64, ehps_telemetry::schema::FramesByClass) {
+    let probe = CanFrame::new(0x7FF, &[]).unwrap();
+    let (bus_key, raw_key) = (format!("ehps/{rig}/bus"), format!("ehps/{rig}/raw"));
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    let (mut sent, mut echoed) = (0, 0);
+    while tokio::time::Instant::now() < deadline {
+        if echoed == 0 {
+            script.send(&probe).await.unwrap();
+            sent += 1;
+        }
+        if let Ok(Ok(sample)) = tokio::time::timeout(Duration::from_millis(50), sub.recv_async()).await {
+            let key = sample.key_expr().as_str();
+            if key == raw_key {
+                echoed += 1;
+            } else if key == bus_key && echoed == sent {
+                // every probe was read before this window closed
+                let Ok(Payload::Bus(b)) = Payload::decode(Key::Bus, &sample.payload().to_bytes()) else {
+                    panic!("bus sample")
+                };
+                return (counters.frames.load(Ordering::Relaxed), b.frames_by_class);
+            }
+        }
+    }
+    panic!("the subscriber never heard the gateway");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_subscriber_receives_every_key_with_correct_values() {
     let endpoint = free_endpoint();
@@ -55,6 +91,7 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
         tokio::spawn(async move { run_gateway(gw_bus, &gw, config("t1", 1024), counters, stop.notified()).await })
     };
     connected(&sub_session, "t1").await;
+    let (before, classes) = heard(&sub, &mut script, "t1", &counters).await;
     let mut tx = E2eSender::new(CanIds::default());
     let messages = [
         Message::Sensors(Sensors { x_m: 0.25, p1_pa: 1.0e5, p2_pa: 2.5e5 }),
@@ -120,9 +157,9 @@ async fn a_subscriber_receives_every_key_with_correct_values() {
     assert_eq!((c.node, c.state), (NodeId::Controller, NodeState::Running));
     assert_eq!(seen[&Key::Raw].len(), 8, "every frame as candump text, the bad one too");
     let Payload::Bus(b) = one(Key::Bus) else { unreachable!() };
-    assert_eq!(b.frames_by_class.bad_crc, 1);
+    assert_eq!(b.frames_by_class.bad_crc - classes.bad_crc, 1);
     assert!(b.frames_per_s["0x101"] > 0.0);
-    assert_eq!(counters.frames.load(Ordering::Relaxed), 8);
+    assert_eq!(counters.frames.load(Ordering::Relaxed) - before, 8);
 }
 
 /// A CANopen rig's bus: the drive's frames arrive under `drive`, the user's sensor frames (the
@@ -146,12 +183,13 @@ async fn a_subscriber_receives_the_drive_and_the_mapped_sensors() {
     let gw_bus = bus.endpoint();
     let mut script = bus.endpoint();
     let stop = Arc::new(tokio::sync::Notify::new());
+    let counters = Arc::new(GatewayCounters::default());
     let task = {
-        let stop = stop.clone();
-        let counters = Arc::new(GatewayCounters::default());
+        let (stop, counters) = (stop.clone(), counters.clone());
         tokio::spawn(async move { run_gateway(gw_bus, &gw, gateway, counters, stop.notified()).await })
     };
     connected(&sub_session, "t4").await;
+    let (_, classes) = heard(&sub, &mut script, "t4", &counters).await;
     let mut frames = vec![encode_heartbeat(5, NmtState::Operational)];
     // statusword 0x0627 (operation enabled), velocity actual 955 units = 10 rad/s at 0.1 rpm
     frames.push(CanFrame::new(0x185, &[0x27, 0x06, 0xBB, 0x03, 0x00, 0x00]).unwrap());
@@ -197,7 +235,8 @@ async fn a_subscriber_receives_the_drive_and_the_mapped_sensors() {
     assert!((s.x_m - 0.2).abs() < 1e-6 && (s.p1_pa - 30e5).abs() < 1.0 && (s.p2_pa - 40e5).abs() < 1.0, "{s:?}");
     assert_eq!(s.counter, Some(0), "the pressures' E2E counter");
     let Some(Payload::Bus(b)) = seen.get(&Key::Bus).and_then(|v| v.first()) else { unreachable!() };
-    assert_eq!((b.frames_by_class.ok, b.frames_by_class.unknown_id), (5, 0), "{b:?}");
+    let c = &b.frames_by_class;
+    assert_eq!((c.ok - classes.ok, c.unknown_id - classes.unknown_id), (5, 0), "{b:?}");
     assert!(b.frames_per_s.contains_key("0x18FF5002"), "{b:?}");
 }
 
