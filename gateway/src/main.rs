@@ -13,8 +13,13 @@ use ehps_cli::drive::DriveArgs;
 use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
 use ehps_protocol::CanIds;
 use ehps_telemetry::telemetry::TelemetryConfig;
-use ehps_telemetry::zconfig::ZenohOptions;
+use ehps_telemetry::zconfig::Fallback;
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
+use zenoh_args::ZenohArgs;
+
+mod dashboard_cmd;
+mod record_cmd;
+mod zenoh_args;
 
 #[derive(Debug, Parser)]
 #[command(name = "gateway", version, about = "EHPS bus telemetry over Eclipse Zenoh")]
@@ -31,16 +36,9 @@ pub struct TelemetryArgs {
     /// Rig name: telemetry goes under `ehps/<rig>/`.
     #[arg(long, default_value = "rig")]
     pub rig: String,
-    /// A Zenoh configuration file (json5, Zenoh's format: TLS, access control, …); replaces the
-    /// default (peer, scouting off, listening on tcp/127.0.0.1:7447).
-    #[arg(long, value_name = "FILE.json5")]
-    pub zenoh_config: Option<PathBuf>,
-    /// Endpoint to listen on (repeatable); remote exposure is explicit: `--listen tcp/0.0.0.0:7447`.
-    #[arg(long, value_name = "ENDPOINT")]
-    pub listen: Vec<String>,
-    /// Endpoint to connect to (repeatable), e.g. a Zenoh router.
-    #[arg(long, value_name = "ENDPOINT")]
-    pub connect: Vec<String>,
+    /// Where the Zenoh session listens and connects, and as whom.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
     /// Most samples per second per key (sensors, command, controller, raw); status and bus are
     /// never decimated.
     #[arg(long, value_name = "HZ")]
@@ -68,12 +66,7 @@ impl TelemetryArgs {
         if !(self.bitrate.is_finite() && self.bitrate > 0.0) {
             return Err(usage(format!("--bitrate {} must be > 0", self.bitrate)));
         }
-        let options = ZenohOptions {
-            config_file: self.zenoh_config.clone(),
-            listen: self.listen.clone(),
-            connect: self.connect.clone(),
-        };
-        let zenoh = ehps_telemetry::zconfig::build(&options).map_err(usage)?;
+        let zenoh = self.zenoh.config(Fallback::Listen)?;
         let telemetry = TelemetryConfig {
             bitrate: self.bitrate,
             max_rate_hz: self.rate,
@@ -98,6 +91,10 @@ enum Command {
     },
     /// Plant emulator, controller and gateway together in real time, with telemetry on Zenoh.
     Demo(DemoArgs),
+    /// A live dashboard in the browser: a Zenoh subscriber serving one page with the rigs' plots.
+    Dashboard(dashboard_cmd::DashboardArgs),
+    /// Record every telemetry key (and the raw frames) from Zenoh into an MCAP file.
+    Record(record_cmd::RecordArgs),
     /// The real-time loop (plant emulator and controller, in-process bus) for a bounded time:
     /// missed periods, sequence errors, trips, reaction times, resident-set growth.
     Soak(SoakArgs),
@@ -158,18 +155,16 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("gateway demo")?;
     let interface = args.bus.clone().unwrap_or_else(|| "inproc".into());
     let (gateway, zenoh) = args.telemetry.configs(&interface)?;
-    let endpoints = if args.telemetry.listen.is_empty() {
-        vec![ehps_telemetry::zconfig::DEFAULT_LISTEN.to_string()]
-    } else {
-        args.telemetry.listen.clone()
-    };
+    let endpoints = ZenohArgs::banner(&zenoh);
+    // before the rig starts: a port taken or a login refused ends the demo here
+    let session = zenoh_args::open(zenoh)?;
     let options = ehps_rig::DemoOptions {
         bus: args.bus.clone(),
         algorithm,
         duration_s: args.duration,
         out: args.out.clone(),
         gateway,
-        zenoh,
+        session,
         endpoints,
     };
     let s = ehps_rig::run(common, options)?;
@@ -223,6 +218,7 @@ fn run_config(
 
 fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::Result<()> {
     let (config, zenoh) = run_config(bus, telemetry, drive)?;
+    let session = zenoh_args::open(zenoh)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -232,7 +228,6 @@ fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::R
         // the sensor map's 29-bit messages are decoded; other extended frames stop in the transport
         let extended: Vec<u32> = config.telemetry.sensor_map.messages().filter(|m| m.extended).map(|m| m.id).collect();
         let mut transport = bus.open_passing(false, &extended)?;
-        let session = zenoh::open(zenoh).await.map_err(|e| usage(format!("zenoh: {e}")))?;
         tracing::info!(
             bus = %bus.bus,
             rig = %config.rig,
@@ -261,6 +256,8 @@ fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Run { bus, telemetry, drive } => run(bus, telemetry, drive),
         Command::Demo(args) => demo(&cli.common, args),
+        Command::Dashboard(args) => dashboard_cmd::run(args),
+        Command::Record(args) => record_cmd::run(args),
         Command::Soak(args) => soak(&cli.common, args),
     };
     ehps_cli::exit_with(result)

@@ -41,10 +41,11 @@ pub struct DemoOptions {
     pub out: PathBuf,
     /// The gateway's settings.
     pub gateway: GatewayConfig,
-    /// The gateway's Zenoh session.
-    pub zenoh: zenoh::Config,
+    /// The gateway's Zenoh session, opened before the rig starts (so that a port taken or a login
+    /// refused ends the demo before anything moves).
+    pub session: zenoh::Session,
     /// Where telemetry can be reached, for the banner.
-    pub endpoints: Vec<String>,
+    pub endpoints: String,
 }
 
 /// The demo's summary (`metrics.json` holds it, the metrics under the algorithm's name).
@@ -132,8 +133,7 @@ struct Progress {
 
 /// Runs the demo and writes `metrics.json`, `tracking.png` and `error.png` into `options.out`.
 pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
-    let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, zenoh: zenoh_config, endpoints } =
-        options;
+    let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints } = options;
     if !(duration_s.is_finite() && duration_s > 0.0) {
         return Err(usage(format!("--duration {duration_s} must be > 0")));
     }
@@ -177,7 +177,6 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         std::thread::spawn(move || -> anyhow::Result<()> {
             let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
             rt.block_on(async move {
-                let session = zenoh::open(zenoh_config).await.map_err(|e| usage(format!("zenoh: {e}")))?;
                 // read our own statistics back over Zenoh: the progress line shows what a remote
                 // subscriber sees
                 let sub = session
@@ -232,7 +231,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     eprintln!(
         "demo: {} on {interface}, {duration_s} s of the paper's scenario; telemetry under ehps/{banner_rig}/** on {}",
         algorithm.name(),
-        endpoints.join(", ")
+        endpoints
     );
     let bar = common.progress((duration_s * 10.0) as u64, "running");
     let (controller_report, plant_report) = runtime.block_on(async {

@@ -43,6 +43,18 @@ pub struct GatewayCounters {
     pub queue_drops: AtomicU64,
 }
 
+/// The sample's sequence number as its attachment carries it: 8 bytes, little-endian, counted per
+/// key from 0 at the gateway's start. A subscriber that sees a gap lost samples (in the gateway's
+/// queue, or to Zenoh's drop congestion control, which counts nothing itself).
+pub fn sequence_attachment(seq: u64) -> [u8; 8] {
+    seq.to_le_bytes()
+}
+
+/// Reads a sequence number back from a sample's attachment bytes (see [`sequence_attachment`]).
+pub fn sequence_of(attachment: &[u8]) -> Option<u64> {
+    Some(u64::from_le_bytes(attachment.try_into().ok()?))
+}
+
 /// Checks a rig name.
 pub fn validate_rig(rig: &str) -> Result<(), GatewayError> {
     let ok = !rig.is_empty() && rig.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
@@ -81,12 +93,12 @@ pub async fn run_gateway<T: Transport>(
             .map_err(zerr)?;
         publishers.push(p);
     }
-    let (tx, mut rx) = mpsc::channel::<(Key, String)>(config.queue_capacity.max(1));
+    let (tx, mut rx) = mpsc::channel::<(Key, u64, String)>(config.queue_capacity.max(1));
     let publish_counters = counters.clone();
     let publishing = async move {
-        while let Some((key, text)) = rx.recv().await {
+        while let Some((key, seq, text)) = rx.recv().await {
             let p = &publishers[key.index()];
-            match p.put(text).await {
+            match p.put(text).attachment(sequence_attachment(seq).to_vec()).await {
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }
@@ -95,6 +107,8 @@ pub async fn run_gateway<T: Transport>(
         }
     };
     let mut telemetry = Telemetry::new(config.telemetry.clone());
+    // numbered before the queue, so that a sample the queue drops is a gap too
+    let mut next_seq = [0u64; Key::COUNT];
     let start = tokio::time::Instant::now();
     let reading = async {
         let mut samples = Vec::with_capacity(8);
@@ -126,7 +140,10 @@ pub async fn run_gateway<T: Transport>(
             // Serialised here, on the reader's side: the publisher is the throughput's bottleneck
             // (one task, one put at a time), and the two run on different threads of the runtime.
             for s in samples.drain(..) {
-                if tx.try_send((s.key, s.payload.to_text())).is_err() {
+                let seq = &mut next_seq[s.key.index()];
+                let numbered = (s.key, *seq, s.payload.to_text());
+                *seq += 1;
+                if tx.try_send(numbered).is_err() {
                     counters.queue_drops.fetch_add(1, Ordering::Relaxed);
                 }
             }

@@ -23,4 +23,4 @@ pub mod telemetry;
 pub mod zconfig;
 
 pub use error::GatewayError;
-pub use gateway::{run_gateway, GatewayConfig, GatewayCounters};
+pub use gateway::{run_gateway, sequence_of, GatewayConfig, GatewayCounters};
