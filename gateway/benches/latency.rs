@@ -1,8 +1,10 @@
 //! Bus frame to Zenoh sample: a probe puts `Sensors` frames on the in-process bus at a set rate,
 //! the gateway republishes them, and a Zenoh subscriber in the same process (peer, 127.0.0.1,
-//! scouting off) times each sample against its frame. p50 and p99 at 1 kHz and 10 kHz; a sweep of
-//! republish rates with what was delivered; and beside them, in the same run, bare Zenoh publisher
-//! to subscriber with the same payloads, the floor.
+//! scouting off) times each sample against its frame (found by the sample's sequence number, its
+//! attachment). p50 and p99 at 1 kHz and 10 kHz; beside them, in the same run, bare Zenoh
+//! publisher to subscriber with the same payloads, the floor; then a sweep of republish rates
+//! through a Zenoh router (the `zenoh` crate's router mode, as `zenohd`) with the gateway and the
+//! subscriber its clients, with what was delivered.
 //!
 //!     cargo bench -p ehps-gateway --bench latency
 
@@ -42,15 +44,9 @@ fn report(what: &str, h: &LatencyHistogram, sent: u64) {
     );
 }
 
-/// Sequence number carried in the position (µm steps, wrapping below 0.5 m).
+/// A position that changes with every frame, as a moving cylinder's does (µm steps).
 fn position_of(seq: u64) -> f64 {
     (seq % 500_000) as f64 * 1e-6
-}
-
-fn seq_of(x_m: f64, sent: u64) -> Option<u64> {
-    let base = (x_m / 1e-6).round() as u64;
-    // the newest sequence number with this position
-    (0..=sent / 500_000).rev().map(|k| base + k * 500_000).find(|s| *s < sent.max(1))
 }
 
 struct Probe {
@@ -65,11 +61,10 @@ async fn subscribe(session: &zenoh::Session, key: &str, probe: Arc<Probe>) -> ze
         .declare_subscriber(key)
         .callback(move |sample| {
             let now = Instant::now();
-            let Ok(SensorsPayload { x_m: x, .. }) = serde_json::from_slice(&sample.payload().to_bytes()) else {
+            let Some(seq) = sample.attachment().and_then(|a| ehps_telemetry::sequence_of(&a.to_bytes())) else {
                 return;
             };
-            let sent = probe.sent.load(Ordering::Acquire);
-            if let Some(seq) = seq_of(x, sent) {
+            {
                 let at = probe.sent_at.lock().ok().and_then(|v| v.get(seq as usize).copied().flatten());
                 if let (Some(at), Ok(mut h)) = (at, probe.latency.lock()) {
                     h.record((now - at).as_nanos() as u64);
@@ -113,6 +108,29 @@ fn new_probe(n: u64) -> Arc<Probe> {
     })
 }
 
+/// How the gateway's session and the subscriber's meet.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Topology {
+    /// The gateway listens (peer), the subscriber connects to it.
+    Peers,
+    /// Both are clients of a router.
+    Router,
+}
+
+/// A router (scouting off, 127.0.0.1) and two client sessions of it.
+async fn through_router() -> (zenoh::Session, zenoh::Session, zenoh::Session) {
+    let endpoint = free_endpoint();
+    let mut config = loopback(std::slice::from_ref(&endpoint), &[]).unwrap_or_else(|e| panic!("{e}"));
+    config.insert_json5("mode", "\"router\"").unwrap_or_else(|e| panic!("{e}"));
+    let router = zenoh::open(config).await.unwrap_or_else(|e| panic!("{e}"));
+    let client = || async {
+        let config = ehps_telemetry::zconfig::client(std::slice::from_ref(&endpoint), None).unwrap_or_else(|e| panic!("{e}"));
+        zenoh::open(config).await.unwrap_or_else(|e| panic!("{e}"))
+    };
+    let (a, b) = (client().await, client().await);
+    (router, a, b)
+}
+
 /// A listening session on a free loopback port and a subscribing session connected to it.
 async fn session_pair() -> (zenoh::Session, zenoh::Session) {
     let endpoint = free_endpoint();
@@ -125,8 +143,17 @@ async fn session_pair() -> (zenoh::Session, zenoh::Session) {
     (listening, connected)
 }
 
-async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
-    let (gw_session, sub_session) = session_pair().await;
+async fn through_gateway(rate_hz: f64, n: u64, topology: Topology) -> (LatencyHistogram, u64) {
+    let (_router, gw_session, sub_session) = match topology {
+        Topology::Peers => {
+            let (a, b) = session_pair().await;
+            (None, a, b)
+        }
+        Topology::Router => {
+            let (r, a, b) = through_router().await;
+            (Some(r), a, b)
+        }
+    };
     let probe = new_probe(n);
     let _sub = subscribe(&sub_session, "ehps/bench/sensors", probe.clone()).await;
     let bus = InProcessBus::new(1 << 16);
@@ -138,6 +165,7 @@ async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
         rig: "bench".into(),
         telemetry: TelemetryConfig::native(CanIds::default(), "inproc").unwrap_or_else(|e| panic!("{e}")),
         queue_capacity: 4096,
+        history: ehps_telemetry::history::HistoryConfig::default(),
     };
     let gateway = {
         let (stop, counters) = (stop.clone(), counters.clone());
@@ -154,7 +182,7 @@ async fn through_gateway(rate_hz: f64, n: u64) -> (LatencyHistogram, u64) {
     .await;
     stop.notify_one();
     let _ = gateway.await;
-    eprintln!("  gateway {rate_hz}: {}", missing(&probe));
+    eprintln!("  gateway {rate_hz} ({topology:?}): {}", missing(&probe));
     let h = probe.latency.lock().map(|h| h.clone()).unwrap_or_default();
     (h, counters.queue_drops.load(Ordering::Relaxed))
 }
@@ -179,7 +207,7 @@ async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
             p2_pa: 55e5,
             lost_frames: 0,
         };
-        let _ = publisher.put(Payload::Sensors(payload).to_text()).await;
+        let _ = publisher.put(Payload::Sensors(payload).to_text()).attachment(seq.to_le_bytes().to_vec()).await;
     })
     .await;
     eprintln!("  bare {rate_hz}: {}", missing(&probe));
@@ -195,16 +223,19 @@ fn main() {
     rt.block_on(async {
         println!("bus frame -> gateway -> Zenoh sample (in-process bus, 127.0.0.1), and bare Zenoh as the floor");
         for (rate, n) in [(1_000.0, 10_000u64), (10_000.0, 20_000)] {
-            let (h, drops) = through_gateway(rate, n).await;
+            let (h, drops) = through_gateway(rate, n, Topology::Peers).await;
             report(&format!("gateway at {rate} frames/s (queue drops {drops})"), &h, n);
             let floor = bare_zenoh(rate, n).await;
             report(&format!("bare zenoh at {rate} samples/s"), &floor, n);
         }
-        println!("republish rate sweep, 1 s at each rate (losses are Zenoh's Drop policy unless the queue dropped):");
+        println!(
+            "republish rate sweep through a router, gateway and subscriber its clients, 2 s at each rate \
+             (losses are Zenoh's Drop policy unless the queue dropped):"
+        );
         let mut best = None;
-        for rate in [2_000.0, 5_000.0, 20_000.0, 50_000.0] {
-            let n = rate as u64;
-            let (h, drops) = through_gateway(rate, n).await;
+        for rate in [5_000.0, 10_000.0, 20_000.0, 30_000.0, 50_000.0] {
+            let n = 2 * rate as u64;
+            let (h, drops) = through_gateway(rate, n, Topology::Router).await;
             let delivered = h.count() as f64 / n as f64;
             println!(
                 "  {rate:>8} frames/s: {:>7} of {n} delivered ({:.2} %), gateway queue drops {drops}",

@@ -43,6 +43,10 @@ pub struct TelemetryArgs {
     /// never decimated.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
+    /// Seconds of each key kept for late joiners (`get ehps/<rig>/history/<key>`); status and
+    /// statistics keys keep their latest sample.
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub history_s: f64,
     /// Bitrate assumed for the bus load, bit/s.
     #[arg(long, default_value_t = 1_000_000.0)]
     pub bitrate: f64,
@@ -63,6 +67,9 @@ impl TelemetryArgs {
                 return Err(usage(format!("--rate {r} must be > 0")));
             }
         }
+        if !(self.history_s.is_finite() && self.history_s >= 0.0) {
+            return Err(usage(format!("--history-s {} must be >= 0", self.history_s)));
+        }
         if !(self.bitrate.is_finite() && self.bitrate > 0.0) {
             return Err(usage(format!("--bitrate {} must be > 0", self.bitrate)));
         }
@@ -72,7 +79,11 @@ impl TelemetryArgs {
             max_rate_hz: self.rate,
             ..TelemetryConfig::native(ids, interface).map_err(usage)?
         };
-        Ok((GatewayConfig { rig: self.rig.clone(), telemetry, queue_capacity: 4096 }, zenoh))
+        let history = ehps_telemetry::history::HistoryConfig {
+            depth_s: self.history_s,
+            ..ehps_telemetry::history::HistoryConfig::default()
+        };
+        Ok((GatewayConfig { rig: self.rig.clone(), telemetry, queue_capacity: 4096, history }, zenoh))
     }
 }
 

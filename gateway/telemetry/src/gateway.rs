@@ -7,10 +7,14 @@
 //! [`Telemetry`]; serialise each typed payload ([`crate::schema`]) beside the reader, so that the
 //! publishing task only puts.
 //!
+//! Each sample carries its per-key sequence number as attachment ([`sequence_attachment`]); the
+//! gateway keeps the recent past of each key ([`crate::history`]) and answers `get` on
+//! `ehps/<rig>/history/**` from it.
+//!
 //! What it does not do: send on the bus, subscribe to anything, or retry a dropped sample.
 
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, SystemTime};
 
 use ehps_bus::Transport;
@@ -18,6 +22,7 @@ use tokio::sync::mpsc;
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
+use crate::history::{History, HistoryConfig};
 use crate::telemetry::{Key, Telemetry, TelemetryConfig};
 use crate::GatewayError;
 
@@ -30,6 +35,8 @@ pub struct GatewayConfig {
     pub telemetry: TelemetryConfig,
     /// Samples the queue between the bus reader and the publishers holds.
     pub queue_capacity: usize,
+    /// How much of the recent past `ehps/<rig>/history/**` answers with.
+    pub history: HistoryConfig,
 }
 
 /// Counters shared with whoever watches the gateway (the demo's progress line, tests).
@@ -93,16 +100,25 @@ pub async fn run_gateway<T: Transport>(
             .map_err(zerr)?;
         publishers.push(p);
     }
+    let history = Arc::new(Mutex::new(History::<String>::new(config.history)));
+    let queryable = session
+        .declare_queryable(format!("ehps/{}/history/**", config.rig))
+        .await
+        .map_err(zerr)?;
+    let answering = answer_history(queryable, history.clone(), config.rig.clone());
     let (tx, mut rx) = mpsc::channel::<(Key, u64, String)>(config.queue_capacity.max(1));
     let publish_counters = counters.clone();
     let publishing = async move {
         while let Some((key, seq, text)) = rx.recv().await {
             let p = &publishers[key.index()];
-            match p.put(text).attachment(sequence_attachment(seq).to_vec()).await {
+            match p.put(text.clone()).attachment(sequence_attachment(seq).to_vec()).await {
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }
                 Err(e) => tracing::warn!("zenoh put: {e}"),
+            }
+            if let Ok(mut h) = history.lock() {
+                h.push(key, unix_now_s(), seq, text);
             }
         }
     };
@@ -150,8 +166,72 @@ pub async fn run_gateway<T: Transport>(
         }
     };
     let publisher_task = tokio::spawn(publishing);
+    let history_task = tokio::spawn(answering);
     let result = reading.await;
     drop(tx);
     let _ = publisher_task.await;
+    history_task.abort();
     result
+}
+
+/// Answers each `get` on `ehps/<rig>/history/...` ([`crate::history`]): for each key whose
+/// numbered history keys `…/history/<key>/<seq>` the selector covers, every kept sample in its
+/// `_time` range (all without one) on its numbered key, oldest first; for a key the selector names
+/// exactly (`…/history/<key>`), the latest sample in range on that key.
+async fn answer_history(
+    queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
+    history: Arc<Mutex<History<String>>>,
+    rig: String,
+) {
+    use std::str::FromStr;
+    use zenoh::key_expr::KeyExpr;
+    let names: Vec<(Key, String, Option<KeyExpr<'static>>, Option<KeyExpr<'static>>)> = Key::ALL
+        .into_iter()
+        .map(|key| {
+            let plain = format!("ehps/{rig}/history/{}", key.suffix());
+            let numbered = KeyExpr::try_from(format!("{plain}/0")).ok();
+            (key, plain.clone(), KeyExpr::try_from(plain).ok(), numbered)
+        })
+        .collect();
+    while let Ok(query) = queryable.recv_async().await {
+        let range = match query.parameters().get("_time") {
+            None => None,
+            Some(text) => match zenoh_util::time_range::TimeRange::from_str(text) {
+                Ok(r) => Some(r.resolve()),
+                Err(e) => {
+                    let _ = query.reply_err(format!("_time={text}: {e} (e.g. _time=[now(-5s)..])")).await;
+                    continue;
+                }
+            },
+        };
+        let in_range = |t_s: f64| {
+            let at = SystemTime::UNIX_EPOCH + Duration::from_secs_f64(t_s.max(0.0));
+            range.as_ref().is_none_or(|r| r.contains(at))
+        };
+        let mut replies = Vec::new();
+        if let Ok(h) = history.lock() {
+            for (key, plain, exact, numbered) in &names {
+                let covers = |k: &Option<KeyExpr<'static>>| k.as_ref().is_some_and(|k| query.key_expr().intersects(k));
+                if covers(numbered) {
+                    let kept = h.range(*key, f64::NEG_INFINITY, f64::INFINITY);
+                    for k in kept.into_iter().filter(|k| in_range(k.t_s)) {
+                        replies.push((*key, format!("{plain}/{}", k.seq), k));
+                    }
+                } else if covers(exact) {
+                    let kept = h.range(*key, f64::NEG_INFINITY, f64::INFINITY);
+                    if let Some(k) = kept.into_iter().rev().find(|k| in_range(k.t_s)) {
+                        replies.push((*key, plain.clone(), k));
+                    }
+                }
+            }
+        }
+        for (key, on, kept) in replies {
+            let encoding = if key == Key::Raw { Encoding::TEXT_PLAIN } else { Encoding::APPLICATION_JSON };
+            let reply = query.reply(on, kept.payload).encoding(encoding).attachment(sequence_attachment(kept.seq).to_vec());
+            if let Err(e) = reply.await {
+                tracing::debug!("history reply: {e}");
+                break;
+            }
+        }
+    }
 }

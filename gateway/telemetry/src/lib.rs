@@ -18,6 +18,7 @@
 
 mod error;
 pub mod gateway;
+pub mod history;
 pub mod schema;
 pub mod telemetry;
 pub mod zconfig;

@@ -25,6 +25,7 @@ fn config(rig: &str, queue_capacity: usize) -> GatewayConfig {
         rig: rig.into(),
         telemetry: TelemetryConfig::native(CanIds::default(), "inproc").unwrap(),
         queue_capacity,
+        history: ehps_telemetry::history::HistoryConfig::default(),
     }
 }
 
