@@ -72,14 +72,23 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
             if sample is None:
                 time.sleep(0.001)
                 continue
-            received.append((str(sample.key_expr), sample.payload.to_string()))
+            attachment = sample.attachment
+            seq = int.from_bytes(attachment.to_bytes(), "little") if attachment is not None else None
+            received.append((str(sample.key_expr), sample.payload.to_string(), seq))
         if demo.poll() is None:
             demo.kill()
     out, err = demo.communicate(timeout=30)
     assert demo.returncode == 0, err
-    seen = {}
-    for key, text in received:
+    seen, seqs = {}, {}
+    for key, text, seq in received:
         seen.setdefault(key, []).append(text if key.endswith("/raw") else json.loads(text))
+        seqs.setdefault(key, []).append(seq)
+    # every sample carries its key's sequence number: increasing, so a subscriber counts its losses
+    for key, numbers in seqs.items():
+        assert None not in numbers, key
+        assert all(b > a for a, b in zip(numbers, numbers[1:])), key
+        lost = numbers[-1] - numbers[0] + 1 - len(numbers)
+        print(f"{key}: {len(numbers)} samples, {lost} lost by sequence number")
     for key in LIVE_KEYS:
         assert f"ehps/pytest/{key}" in seen, (key, sorted(seen))
     violations = schema_violations(seen, "ehps/pytest/")
@@ -97,6 +106,62 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     assert 0.1 < seen["ehps/pytest/bus"][-1]["bus_load"] < 0.35
     assert seen["ehps/pytest/raw"][0].split()[1] == "inproc"
     assert (tmp_path / "tracking.png").exists() and (tmp_path / "metrics.json").exists()
+
+
+def test_a_late_joiner_gets_the_recent_past_with_a_plain_get(tmp_path):
+    """A session that joins 3 s into a run asks `ehps/<rig>/history/...` with Zenoh's `_time`
+    selector, as the README shows, and gets the samples of that window, each on its numbered key."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    demo = subprocess.Popen(
+        [str(GATEWAY), "demo", "--duration", "6", "--rig", "late", "--listen", endpoint, "--out", str(tmp_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**os.environ, "RUST_LOG": "warn"},
+    )
+    conf = zenoh.Config.from_json5(
+        json.dumps({"mode": "client", "connect": {"endpoints": [endpoint]},
+                    "scouting": {"multicast": {"enabled": False}, "gossip": {"enabled": False}}})
+    )
+    try:
+        deadline = time.time() + 60
+        assert _wait_for_port(port, deadline), "the demo never listened"
+        with zenoh.open(conf) as session:
+            # wait until the controller publishes, then 2 s more
+            while time.time() < deadline:
+                if list(session.get("ehps/late/history/controller")):
+                    break
+                time.sleep(0.2)
+            time.sleep(2.0)
+            asked = time.time()
+            replies = list(session.get("ehps/late/history/sensors/**?_time=[now(-1s)..]"))
+            samples = [r.ok for r in replies if r.ok is not None]
+            latest_status = [r.ok for r in session.get("ehps/late/history/status/plant") if r.ok is not None]
+    finally:
+        _, err = demo.communicate(timeout=120)
+    assert demo.returncode == 0, err
+    # 1 s of a 1 kHz loop (the machine may stall; at least half of it is there)
+    assert 500 <= len(samples) <= 1100, len(samples)
+    seqs = sorted(int.from_bytes(s.attachment.to_bytes(), "little") for s in samples)
+    assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), "consecutive: nothing missing in the window"
+    for s in samples:
+        seq = int.from_bytes(s.attachment.to_bytes(), "little")
+        assert str(s.key_expr) == f"ehps/late/history/sensors/{seq}"
+        payload = json.loads(s.payload.to_string())
+        assert asked - 1.5 <= payload["t_s"] <= asked + 0.5, (payload["t_s"], asked)
+    validator("sensors").validate(json.loads(samples[0].payload.to_string()))
+    assert len(latest_status) == 1 and json.loads(latest_status[0].payload.to_string())["node"] == "plant"
+
+
+def _wait_for_port(port, deadline):
+    while time.time() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=0.5):
+                return True
+        except OSError:
+            time.sleep(0.1)
+    return False
 
 
 def golden_samples():
