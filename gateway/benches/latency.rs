@@ -193,8 +193,9 @@ async fn bare_zenoh(rate_hz: f64, n: u64) -> LatencyHistogram {
     let _sub = subscribe(&sub_session, "ehps/floor/sensors", probe.clone()).await;
     let publisher = pub_session
         .declare_publisher("ehps/floor/sensors")
+        // the gateway's publishers' settings, so that the ratio is the gateway's own cost
         .congestion_control(zenoh::qos::CongestionControl::Drop)
-        .express(true)
+        .express(false)
         .await
         .unwrap_or_else(|e| panic!("{e}"));
     tokio::time::sleep(Duration::from_millis(1500)).await;

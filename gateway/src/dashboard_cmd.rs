@@ -1,5 +1,10 @@
 //! `gateway dashboard`: the live browser dashboard (ehps-dashboard) on a Zenoh session.
 
+use anyhow::Context;
+use ehps_cli::usage;
+use ehps_dashboard::{Dashboard, DashboardError};
+use ehps_telemetry::zconfig::Fallback;
+
 use crate::zenoh_args::ZenohArgs;
 
 /// Arguments of `gateway dashboard`.
@@ -14,6 +19,24 @@ pub struct DashboardArgs {
 }
 
 /// Runs the dashboard until Ctrl-C.
-pub fn run(_args: &DashboardArgs) -> anyhow::Result<()> {
-    anyhow::bail!("gateway dashboard: being written")
+pub fn run(args: &DashboardArgs) -> anyhow::Result<()> {
+    // a client of tcp/127.0.0.1:7447 by default; a router that does not answer ends it here
+    let session = crate::zenoh_args::open(args.zenoh.config(Fallback::Connect)?)?;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .context("starting the runtime")?;
+    runtime.block_on(async {
+        let dashboard = Dashboard::bind(args.http).await.map_err(|e| match &e {
+            DashboardError::Bind { source, .. } if source.kind() == std::io::ErrorKind::AddrInUse => {
+                usage(format!("{e}: the port is taken; choose another with --http 127.0.0.1:PORT"))
+            }
+            _ => usage(format!("{e}; choose another address with --http 127.0.0.1:PORT")),
+        })?;
+        println!("dashboard: {}", dashboard.url());
+        dashboard.serve(session.clone(), ehps_cli::bus::shutdown_signal()).await?;
+        let _ = session.close().await;
+        anyhow::Ok(())
+    })
 }

@@ -158,6 +158,9 @@ struct DemoArgs {
     /// Where the metrics and the figures go.
     #[arg(long, default_value = "target/demo")]
     out: PathBuf,
+    /// Serve the live dashboard too, on this address (default 127.0.0.1:8080); the URL is printed.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = "127.0.0.1:8080")]
+    dashboard: Option<std::net::SocketAddr>,
     #[command(flatten)]
     telemetry: TelemetryArgs,
 }
@@ -177,6 +180,7 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
         gateway,
         session,
         endpoints,
+        dashboard: args.dashboard,
     };
     let s = ehps_rig::run(common, options)?;
     if let Some(cause) = s.trip {

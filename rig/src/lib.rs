@@ -46,6 +46,8 @@ pub struct DemoOptions {
     pub session: zenoh::Session,
     /// Where telemetry can be reached, for the banner.
     pub endpoints: String,
+    /// Serve the live dashboard on this address too (on the gateway's session).
+    pub dashboard: Option<std::net::SocketAddr>,
 }
 
 /// The demo's summary (`metrics.json` holds it, the metrics under the algorithm's name).
@@ -133,7 +135,8 @@ struct Progress {
 
 /// Runs the demo and writes `metrics.json`, `tracking.png` and `error.png` into `options.out`.
 pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
-    let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints } = options;
+    let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints, dashboard } =
+        options;
     if !(duration_s.is_finite() && duration_s > 0.0) {
         return Err(usage(format!("--duration {duration_s} must be > 0")));
     }
@@ -172,11 +175,25 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let stop_gateway = Arc::new(tokio::sync::Notify::new());
     let rig = gateway_config.rig.clone();
     let banner_rig = rig.clone();
+    // built here so that the dashboard's port is bound (or found taken) before the rig starts
+    let gateway_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    let dashboard = match dashboard {
+        Some(addr) => Some(gateway_rt.block_on(ehps_dashboard::Dashboard::bind(addr)).map_err(|e| {
+            usage(format!("{e}: give the dashboard another address with --dashboard 127.0.0.1:PORT"))
+        })?),
+        None => None,
+    };
+    let dashboard_url = dashboard.as_ref().map(ehps_dashboard::Dashboard::url);
     let gateway_thread = {
         let (counters, bus_load, stop) = (counters.clone(), bus_load.clone(), stop_gateway.clone());
         std::thread::spawn(move || -> anyhow::Result<()> {
-            let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+            let rt = gateway_rt;
             rt.block_on(async move {
+                let stop_dashboard = Arc::new(tokio::sync::Notify::new());
+                let dashboard_task = dashboard.map(|d| {
+                    let (session, stop) = (session.clone(), stop_dashboard.clone());
+                    tokio::spawn(async move { d.serve(session, async move { stop.notified().await }).await })
+                });
                 // read our own statistics back over Zenoh: the progress line shows what a remote
                 // subscriber sees
                 let sub = session
@@ -197,6 +214,12 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
                     r = gateway => r.map_err(anyhow::Error::from),
                     () = watch => Ok(()),
                 };
+                if let Some(task) = dashboard_task {
+                    stop_dashboard.notify_one();
+                    if let Ok(Err(e)) = task.await {
+                        tracing::warn!("dashboard: {e}");
+                    }
+                }
                 let _ = session.close().await;
                 result
             })
@@ -233,6 +256,9 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         algorithm.name(),
         endpoints
     );
+    if let Some(url) = &dashboard_url {
+        eprintln!("demo: dashboard at {url}");
+    }
     let bar = common.progress((duration_s * 10.0) as u64, "running");
     let (controller_report, plant_report) = runtime.block_on(async {
         let signal = {

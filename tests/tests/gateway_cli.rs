@@ -21,3 +21,25 @@ fn gateway_run_takes_the_shared_bus_arguments_and_refuses_send_side_faults() {
     let args = vec!["run".to_string(), "--bus".into(), "vcan9".into(), "--faults".into(), bad];
     assert_usage_error("gateway", &args, "must be in [0, 1]");
 }
+
+#[test]
+fn a_dashboard_port_already_taken_ends_the_demo_before_it_starts() {
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let free = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let dir = tempfile::tempdir().unwrap();
+    let args: Vec<String> = [
+        "demo",
+        "--duration",
+        "60",
+        "--listen",
+        &format!("tcp/127.0.0.1:{free}"),
+        "--out",
+        &dir.path().display().to_string(),
+        "--dashboard",
+        &taken.local_addr().unwrap().to_string(),
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    assert_usage_error("gateway", &args, "another address with --dashboard");
+}

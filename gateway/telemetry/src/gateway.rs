@@ -1,5 +1,7 @@
 //! The gateway loop: every frame on the bus into telemetry samples, through a bounded queue, to
-//! express publishers with `CongestionControl::Drop`. The bus side never waits for Zenoh: when the
+//! publishers with `CongestionControl::Drop`, batched by Zenoh (not `express`: one frame per
+//! write capped a router's throughput near 10 000 frames/s here, batched it carries 50 000 without
+//! loss, at the same latency within the benchmark's spread). The bus side never waits for Zenoh: when the
 //! queue is full a sample is dropped and counted (and the count is published in `bus`).
 //!
 //! What it does: declare the liveliness token `alive/gateway` and one publisher per [`Key`]
@@ -95,7 +97,7 @@ pub async fn run_gateway<T: Transport>(
             .declare_publisher(format!("ehps/{}/{}", config.rig, key.suffix()))
             .encoding(encoding)
             .congestion_control(CongestionControl::Drop)
-            .express(true)
+            .express(false)
             .await
             .map_err(zerr)?;
         publishers.push(p);

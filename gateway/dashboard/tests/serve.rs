@@ -1,0 +1,84 @@
+//! The dashboard served for real on 127.0.0.1: a Zenoh publisher (peer, scouting off, loopback)
+//! feeds it, and plain HTTP reads the page, the state and the event stream; a port taken fails at
+//! bind; `stop` ends the server even with an event stream open.
+
+#![allow(clippy::unwrap_used)]
+
+use std::io::{Read, Write};
+use std::time::Duration;
+
+use ehps_dashboard::{Dashboard, DashboardError};
+use ehps_telemetry::zconfig;
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// `GET path` over HTTP/1.1, reading until the server closes or `limit` bytes came.
+fn get(addr: std::net::SocketAddr, path: &str, limit: usize) -> String {
+    let mut s = std::net::TcpStream::connect(addr).unwrap();
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    write!(s, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    while out.len() < limit {
+        match s.read(&mut buf) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+        }
+    }
+    String::from_utf8_lossy(&out).into_owned()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serves_the_page_the_state_and_the_events() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let publisher = zenoh::open(zconfig::loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
+    let viewer = zenoh::open(zconfig::loopback(&[], &[endpoint]).unwrap()).await.unwrap();
+
+    let dashboard = Dashboard::bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+    let addr = dashboard.local_addr();
+    assert_eq!(dashboard.url(), format!("http://127.0.0.1:{}/", addr.port()));
+    let taken = Dashboard::bind(addr).await;
+    assert!(matches!(taken, Err(DashboardError::Bind { .. })), "{taken:?}");
+
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+
+    let _token = publisher.liveliness().declare_token("ehps/t1/alive/gateway").await.unwrap();
+    let sensors = r#"{"t_s":5.0,"counter":1,"x_m":0.2468,"p1_pa":3000000.0,"p2_pa":1000000.0,"lost_frames":0}"#;
+    // until the viewer's subscription has reached the publisher: the sample shows in the state
+    let mut state = String::new();
+    for seq in 0..100u64 {
+        let seq = if seq < 3 { seq } else { seq + 2 }; // 2 lost after the third
+        publisher.put("ehps/t1/sensors", sensors).attachment(seq.to_le_bytes().to_vec()).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        state = tokio::task::spawn_blocking(move || get(addr, "/api/state", 1 << 20)).await.unwrap();
+        if state.contains(r#""received":5"#) {
+            break;
+        }
+    }
+    assert!(state.contains("application/json"), "{state}");
+    assert!(state.contains(r#""rig":"t1","alive":true"#), "{state}");
+    assert!(state.contains(r#""x_m":{"t_s":5.0,"v":0.2468"#), "{state}");
+    assert!(state.contains(r#""lost":2"#), "{state}");
+
+    let page = tokio::task::spawn_blocking(move || get(addr, "/", 1 << 20)).await.unwrap();
+    assert!(page.starts_with("HTTP/1.1 200") && page.contains("<canvas id=\"plot_position\">"), "{page}");
+    let script = tokio::task::spawn_blocking(move || get(addr, "/app.js", 1 << 20)).await.unwrap();
+    assert!(script.contains("text/javascript") && script.contains("new EventSource('/events')"));
+    assert!(!page.contains("http://") && !page.contains("https://"), "nothing from outside");
+
+    // an event stream stays open: it gets the snapshot, and stop ends it and the server
+    let events = tokio::task::spawn_blocking(move || get(addr, "/events", 1 << 20));
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    stop_tx.send(()).unwrap();
+    let events = tokio::time::timeout(Duration::from_secs(10), events).await.unwrap().unwrap();
+    assert!(events.contains("text/event-stream"), "{events}");
+    assert!(events.contains(r#"data: {"type":"rigs""#) && events.contains(r#""snapshot":true"#), "{events}");
+    tokio::time::timeout(Duration::from_secs(10), server).await.unwrap().unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}
