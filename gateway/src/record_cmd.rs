@@ -268,7 +268,19 @@ fn record(
         }
     };
     let elapsed_s = started.elapsed().as_secs_f64();
-    // the queue first, so that a callback waiting on a full queue returns, then the subscriber
+    // what was received before the stop is written too (up to 2 s of it), then the queue goes, so
+    // that a callback waiting on a full queue returns, then the subscriber
+    let drain_until = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < drain_until {
+        let Ok(r) = rx.try_recv() else { break };
+        recorder.record(&Incoming {
+            key_expr: &r.key_expr,
+            payload: &r.payload,
+            attachment: r.attachment.as_deref(),
+            receive_time_ns: r.receive_time_ns,
+            zenoh_time_ns: r.zenoh_time_ns,
+        })?;
+    }
     drop(rx);
     if let Err(e) = subscriber.undeclare().wait() {
         tracing::warn!("undeclaring the subscriber: {e}");

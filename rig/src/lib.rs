@@ -176,7 +176,8 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let rig = gateway_config.rig.clone();
     let banner_rig = rig.clone();
     // built here so that the dashboard's port is bound (or found taken) before the rig starts
-    let gateway_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build()?;
+    // two workers: the publishers, the history's queries and the dashboard share it
+    let gateway_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
     let dashboard = match dashboard {
         Some(addr) => Some(gateway_rt.block_on(ehps_dashboard::Dashboard::bind(addr)).map_err(|e| {
             usage(format!("{e}: give the dashboard another address with --dashboard 127.0.0.1:PORT"))

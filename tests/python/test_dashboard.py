@@ -105,6 +105,9 @@ return JSON.stringify({
 
 def test_the_dashboard_shows_what_zenoh_carries(tmp_path):
     if not (CHROMIUM.exists() and CHROMEDRIVER.exists()):
+        # CI installs both (.ci/run): there a missing browser is a failure, not a skip
+        if os.environ.get("EHPS_REQUIRE_BROWSER"):
+            pytest.fail("EHPS_REQUIRE_BROWSER is set but /usr/bin/chromium or /usr/bin/chromedriver is missing")
         pytest.skip("needs /usr/bin/chromium and /usr/bin/chromedriver")
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
@@ -115,7 +118,7 @@ def test_the_dashboard_shows_what_zenoh_carries(tmp_path):
     for arg in ["--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1200,800",
                 "--disable-extensions", "--no-first-run", "--disable-dev-shm-usage"]:
         options.add_argument(arg)
-    # the browser first: it is the slowest to start, and the demo runs for 8 s only
+    # the browser first: it is the slowest to start
     driver = webdriver.Chrome(service=Service(str(CHROMEDRIVER)), options=options)
     driver.set_window_size(1200, 800)
     processes = []
@@ -124,7 +127,7 @@ def test_the_dashboard_shows_what_zenoh_carries(tmp_path):
         endpoint = f"tcp/127.0.0.1:{port}"
         env = {**os.environ, "RUST_LOG": "warn"}
         demo = subprocess.Popen(
-            [str(GATEWAY), "demo", "--duration", "8", "--rig", RIG, "--listen", endpoint, "--out", str(tmp_path)],
+            [str(GATEWAY), "demo", "--duration", "20", "--rig", RIG, "--listen", endpoint, "--out", str(tmp_path)],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
         processes.append(demo)
         assert wait_tcp(port, 30), "the demo never listened"
@@ -183,7 +186,11 @@ def test_the_dashboard_shows_what_zenoh_carries(tmp_path):
                     break
                 time.sleep(0.1)
             driver.save_screenshot(str(tmp_path / "dashboard.png"))
-            for out in [ROOT / "docs" / "dashboard.png", ROOT / "target" / "dashboard.png"]:
+            # the README's screenshot is replaced only when asked (UPDATE_SCREENSHOT=1)
+            outs = [ROOT / "target" / "dashboard.png"]
+            if os.environ.get("UPDATE_SCREENSHOT"):
+                outs.append(ROOT / "docs" / "dashboard.png")
+            for out in outs:
                 out.parent.mkdir(parents=True, exist_ok=True)
                 shutil.copyfile(tmp_path / "dashboard.png", out)
 

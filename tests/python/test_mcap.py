@@ -157,12 +157,16 @@ def test_record_writes_every_key_with_its_schema(tmp_path):
     sensors = values("sensors")
     assert len(sensors) > 500, len(sensors)
     assert all(0.0 <= s["x_m"] <= 0.5 and s["p1_pa"] > 0 and s["p2_pa"] > 0 for s in sensors)
-    commands = values("command")
-    assert all(c["enable"] for c in commands)
-    assert all(abs(c["speed_rad_s"]) <= 100 * 3.1416 + 1e-6 for c in commands)
+    # the recorder may join before the controller has armed (it arms after 10 valid frames): the
+    # rig is judged from the controller's first `running` status on
+    armed_at = min((s["t_s"] for s in values("status/controller") if s["state"] == "running"), default=None)
+    assert armed_at is not None, values("status/controller")[:3]
+    commands = [c for c in values("command") if c["t_s"] > armed_at + 0.1]
+    assert commands and all(c["enable"] for c in commands)
+    assert all(abs(c["speed_rad_s"]) <= 100 * 3.1416 + 1e-6 for c in values("command"))
     assert {c["algorithm"] for c in values("controller")} == {"proposed"}
     for node in ["plant", "controller"]:
-        status = values(f"status/{node}")
+        status = [s for s in values(f"status/{node}") if s["t_s"] > armed_at + 0.1]
         assert status and all(s["state"] == "running" and s["node"] == node for s in status), status[:3]
     assert all(0.1 < b["bus_load"] < 0.35 for b in values("bus"))
 

@@ -37,7 +37,12 @@ fn login(user: &str) -> Credentials {
 
 async fn client(port: u16, user: &str) -> zenoh::Session {
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    zconfig::open(zconfig::client(&[endpoint], Some(&login(user))).unwrap()).await.unwrap()
+    within(zconfig::open(zconfig::client(&[endpoint], Some(&login(user))).unwrap())).await.unwrap()
+}
+
+/// A session opened, or refused, within 10 s: a hang fails the test rather than hanging it.
+async fn within<T>(f: impl std::future::Future<Output = T>) -> T {
+    tokio::time::timeout(Duration::from_secs(10), f).await.expect("zenoh open hung")
 }
 
 /// Puts `n` samples on `key` from `session`, a few ms apart (declarations reach the router
@@ -82,8 +87,18 @@ async fn the_viewer_subscribes_but_its_puts_reach_nobody() {
     let sub = watcher.declare_subscriber("ehps/**").await.unwrap();
     let viewer = client(port, "viewer").await;
     let rig1 = client(port, "rig1").await;
-    assert_eq!(exchange(&viewer, &["ehps/rig1/sensors"], &sub).await, Vec::<String>::new());
-    assert_eq!(exchange(&rig1, &["ehps/rig1/sensors"], &sub).await, ["ehps/rig1/sensors"], "the control case");
+    // both at once, so that the control case proves the subscription was in place
+    let puts = async {
+        tokio::join!(
+            exchange(&viewer, &["ehps/rig1/viewer_put"], &sub),
+            exchange(&rig1, &["ehps/rig1/sensors"], &sub)
+        )
+    };
+    let (a, b) = puts.await;
+    let mut got = [a, b].concat();
+    got.sort();
+    got.dedup();
+    assert_eq!(got, ["ehps/rig1/sensors"], "rig1's put arrives, the viewer's does not");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -91,11 +106,12 @@ async fn a_refused_login_is_an_authentication_error_not_a_hang() {
     let port = free_port();
     let _router = router(port).await;
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let none = zconfig::open(zconfig::client(std::slice::from_ref(&endpoint), None).unwrap()).await;
+    let none = within(zconfig::open(zconfig::client(std::slice::from_ref(&endpoint), None).unwrap())).await;
     let e = none.err().expect("no credentials, no session").to_string();
     assert!(e.contains("authentication failed (no credentials were given)"), "{e}");
     let wrong = Credentials { user: "rig1".into(), password: "not-it".into() };
-    let e = zconfig::open(zconfig::client(&[endpoint], Some(&wrong)).unwrap()).await.err().expect("refused").to_string();
+    let e = within(zconfig::open(zconfig::client(&[endpoint], Some(&wrong)).unwrap())).await;
+    let e = e.err().expect("refused").to_string();
     assert!(e.contains("was not accepted"), "{e}");
 }
 
@@ -158,7 +174,7 @@ async fn a_logged_in_rig_reaches_a_viewer_through_the_router() {
     let out = dir.path().join("out").display().to_string();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut demo = Command::new(bin("gateway"))
-        .args(["demo", "--duration", "3", "--rig", "rig1", "--out", out.as_str(), "--connect", endpoint.as_str()])
+        .args(["demo", "--duration", "30", "--rig", "rig1", "--out", out.as_str(), "--connect", endpoint.as_str()])
         .args(["--zenoh-user", "rig1", "--zenoh-password-file", password.as_str()])
         .env("RUST_LOG", "warn")
         .stdin(Stdio::null())
@@ -183,6 +199,8 @@ async fn a_logged_in_rig_reaches_a_viewer_through_the_router() {
         }
     }
     seqs.sort_unstable();
+    // stopped as a user stops it, once the viewer has what it asked for
+    let _ = Command::new("kill").args(["-INT", &demo.id().to_string()]).status();
     let status = demo.wait().unwrap();
     assert!(status.success(), "{status:?}");
     assert!(sensors >= 100, "{sensors} sensors samples reached the viewer");

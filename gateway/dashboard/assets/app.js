@@ -67,8 +67,11 @@ function onUpdate(u) {
     let buf = r.series[name];
     if (!buf) buf = r.series[name] = [];
     if (buf.length && p.t_s <= buf[buf.length - 1].t) {
-      if (p.t_s < buf[buf.length - 1].t - 1) buf.length = 0; // the rig restarted: a fresh window
-      else continue; // already have it (a snapshot after a reconnect)
+      if (p.t_s < buf[buf.length - 1].t - 1) {
+        // the rig restarted: a fresh window, measured from the new times
+        buf.length = 0;
+        r.tEnd = p.t_s;
+      } else continue; // already have it (a snapshot after a reconnect)
     }
     buf.push({ t: p.t_s, v: p.v, min: p.min, max: p.max });
     r.latest[name] = p;
@@ -148,7 +151,19 @@ function showNumbers(r) {
   const u = r.last;
   ehps.updates = r.updates;
   $('updates').textContent = String(r.updates);
-  if (!u) return;
+  if (!u) {
+    // a rig known only from its token: nothing of the previous rig stays on show
+    showState('plant', null);
+    showState('controller', null);
+    ehps.algorithm = null;
+    $('algorithm').textContent = '–';
+    ehps.loss_rate = null;
+    ehps.received = 0;
+    ehps.lost = 0;
+    $('loss_rate').textContent = '–';
+    $('loss_counts').textContent = '';
+    return;
+  }
   showState('plant', u.plant);
   showState('controller', u.controller);
   ehps.algorithm = u.algorithm;

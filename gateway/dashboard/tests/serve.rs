@@ -50,13 +50,25 @@ async fn serves_the_page_the_state_and_the_events() {
     let _token = publisher.liveliness().declare_token("ehps/t1/alive/gateway").await.unwrap();
     let sensors = r#"{"t_s":5.0,"counter":1,"x_m":0.2468,"p1_pa":3000000.0,"p2_pa":1000000.0,"lost_frames":0}"#;
     // until the viewer's subscription has reached the publisher: the sample shows in the state
+    // (the same sequence number each time: a repeat is not a loss)
     let mut state = String::new();
-    for seq in 0..100u64 {
-        let seq = if seq < 3 { seq } else { seq + 2 }; // 2 lost after the third
-        publisher.put("ehps/t1/sensors", sensors).attachment(seq.to_le_bytes().to_vec()).await.unwrap();
+    for _ in 0..100 {
+        publisher.put("ehps/t1/sensors", sensors).attachment(0u64.to_le_bytes().to_vec()).await.unwrap();
         tokio::time::sleep(Duration::from_millis(50)).await;
         state = tokio::task::spawn_blocking(move || get(addr, "/api/state", 1 << 20)).await.unwrap();
-        if state.contains(r#""received":5"#) {
+        if state.contains(r#""received":"#) && !state.contains(r#""received":0"#) {
+            break;
+        }
+    }
+    let received_before = received_of(&state);
+    // then 1, 2, 5, 6: 3 and 4 lost
+    for seq in [1u64, 2, 5, 6] {
+        publisher.put("ehps/t1/sensors", sensors).attachment(seq.to_le_bytes().to_vec()).await.unwrap();
+    }
+    for _ in 0..100 {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+        state = tokio::task::spawn_blocking(move || get(addr, "/api/state", 1 << 20)).await.unwrap();
+        if received_of(&state) >= received_before + 4 {
             break;
         }
     }
@@ -81,4 +93,14 @@ async fn serves_the_page_the_state_and_the_events() {
     tokio::time::timeout(Duration::from_secs(10), server).await.unwrap().unwrap().unwrap();
     viewer.close().await.unwrap();
     publisher.close().await.unwrap();
+}
+
+/// The first `"received":N` of the state's JSON.
+fn received_of(state: &str) -> u64 {
+    state
+        .split(r#""received":"#)
+        .nth(1)
+        .and_then(|rest| rest.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0)
 }

@@ -26,7 +26,8 @@ pub enum GatewayError {
     #[error(
         "the Zenoh router at {endpoint} refused the session: authentication failed ({}). Set \
          --zenoh-user and --zenoh-password-file, or transport/auth/usrpwd in --zenoh-config, to a \
-         user of the router's dictionary",
+         user of the router's dictionary (if the credentials are right: is it a Zenoh router, with \
+         the same TLS settings?)",
         if *had_credentials { "the username or password was not accepted" } else { "no credentials were given" }
     )]
     Refused {

@@ -102,7 +102,7 @@ pub async fn run_gateway<T: Transport>(
             .map_err(zerr)?;
         publishers.push(p);
     }
-    let history = Arc::new(Mutex::new(History::<String>::new(config.history)));
+    let history = Arc::new(Mutex::new(History::<Arc<[u8]>>::new(config.history)));
     let queryable = session
         .declare_queryable(format!("ehps/{}/history/**", config.rig))
         .await
@@ -113,14 +113,15 @@ pub async fn run_gateway<T: Transport>(
     let publishing = async move {
         while let Some((key, seq, text)) = rx.recv().await {
             let p = &publishers[key.index()];
-            match p.put(text.clone()).attachment(sequence_attachment(seq).to_vec()).await {
+            let kept: Arc<[u8]> = Arc::from(text.as_bytes());
+            match p.put(text).attachment(sequence_attachment(seq).to_vec()).await {
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }
                 Err(e) => tracing::warn!("zenoh put: {e}"),
             }
             if let Ok(mut h) = history.lock() {
-                h.push(key, unix_now_s(), seq, text);
+                h.push(key, unix_now_s(), seq, kept);
             }
         }
     };
@@ -176,35 +177,49 @@ pub async fn run_gateway<T: Transport>(
     result
 }
 
+/// Zenoh's `_time` selector parsed and resolved against now; `Err` with what to tell the asker.
+/// zenoh-util's parser panics on some malformed input (`now(-s)`, a negative duration), which a
+/// remote query must not be able to do to the gateway: the panic is caught here.
+fn time_range(text: &str) -> Result<zenoh_util::time_range::TimeRange<SystemTime>, String> {
+    use std::str::FromStr;
+    let parsed = std::panic::catch_unwind(|| {
+        zenoh_util::time_range::TimeRange::from_str(text).map(zenoh_util::time_range::TimeRange::resolve)
+    });
+    match parsed {
+        Ok(Ok(range)) => Ok(range),
+        Ok(Err(e)) => Err(format!("_time={text}: {e} (e.g. _time=[now(-5s)..])")),
+        Err(_) => Err(format!("_time={text}: not a time range (e.g. _time=[now(-5s)..])")),
+    }
+}
+
 /// Answers each `get` on `ehps/<rig>/history/...` ([`crate::history`]): for each key whose
 /// numbered history keys `…/history/<key>/<seq>` the selector covers, every kept sample in its
-/// `_time` range (all without one) on its numbered key, oldest first; for a key the selector names
-/// exactly (`…/history/<key>`), the latest sample in range on that key.
+/// `_time` range (all without one) whose numbered key it covers, oldest first; for a key the
+/// selector names exactly (`…/history/<key>`), the latest sample in range on that key. The
+/// replies go out from a blocking thread: a reply waits while the asker's link is congested, and
+/// that must hold up neither the publishers nor the next query.
 async fn answer_history(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
-    history: Arc<Mutex<History<String>>>,
+    history: Arc<Mutex<History<Arc<[u8]>>>>,
     rig: String,
 ) {
-    use std::str::FromStr;
     use zenoh::key_expr::KeyExpr;
     let names: Vec<(Key, String, Option<KeyExpr<'static>>, Option<KeyExpr<'static>>)> = Key::ALL
         .into_iter()
         .map(|key| {
             let plain = format!("ehps/{rig}/history/{}", key.suffix());
-            let numbered = KeyExpr::try_from(format!("{plain}/0")).ok();
+            let numbered = KeyExpr::try_from(format!("{plain}/*")).ok();
             (key, plain.clone(), KeyExpr::try_from(plain).ok(), numbered)
         })
         .collect();
     while let Ok(query) = queryable.recv_async().await {
-        let range = match query.parameters().get("_time") {
+        let range = match query.parameters().get("_time").map(time_range) {
             None => None,
-            Some(text) => match zenoh_util::time_range::TimeRange::from_str(text) {
-                Ok(r) => Some(r.resolve()),
-                Err(e) => {
-                    let _ = query.reply_err(format!("_time={text}: {e} (e.g. _time=[now(-5s)..])")).await;
-                    continue;
-                }
-            },
+            Some(Ok(r)) => Some(r),
+            Some(Err(message)) => {
+                let _ = query.reply_err(message).await;
+                continue;
+            }
         };
         let in_range = |t_s: f64| {
             let at = SystemTime::UNIX_EPOCH + Duration::from_secs_f64(t_s.max(0.0));
@@ -215,25 +230,41 @@ async fn answer_history(
             for (key, plain, exact, numbered) in &names {
                 let covers = |k: &Option<KeyExpr<'static>>| k.as_ref().is_some_and(|k| query.key_expr().intersects(k));
                 if covers(numbered) {
-                    let kept = h.range(*key, f64::NEG_INFINITY, f64::INFINITY);
-                    for k in kept.into_iter().filter(|k| in_range(k.t_s)) {
-                        replies.push((*key, format!("{plain}/{}", k.seq), k));
+                    for k in h.select(*key, in_range) {
+                        let on = format!("{plain}/{}", k.seq);
+                        if KeyExpr::try_from(on.as_str()).is_ok_and(|ke| query.key_expr().intersects(&ke)) {
+                            replies.push((*key, on, k));
+                        }
                     }
                 } else if covers(exact) {
-                    let kept = h.range(*key, f64::NEG_INFINITY, f64::INFINITY);
-                    if let Some(k) = kept.into_iter().rev().find(|k| in_range(k.t_s)) {
+                    if let Some(k) = h.latest(*key, in_range) {
                         replies.push((*key, plain.clone(), k));
                     }
                 }
             }
         }
-        for (key, on, kept) in replies {
-            let encoding = if key == Key::Raw { Encoding::TEXT_PLAIN } else { Encoding::APPLICATION_JSON };
-            let reply = query.reply(on, kept.payload).encoding(encoding).attachment(sequence_attachment(kept.seq).to_vec());
-            if let Err(e) = reply.await {
-                tracing::debug!("history reply: {e}");
-                break;
+        let sending = tokio::task::spawn_blocking(move || {
+            use zenoh::Wait;
+            for (key, on, kept) in replies {
+                let encoding = if key == Key::Raw { Encoding::TEXT_PLAIN } else { Encoding::APPLICATION_JSON };
+                let payload = kept.payload.to_vec();
+                let reply = query.reply(on, payload).encoding(encoding).attachment(sequence_attachment(kept.seq).to_vec());
+                if let Err(e) = reply.wait() {
+                    tracing::debug!("history reply: {e}");
+                }
             }
+        });
+        drop(sending);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_malformed_time_range_is_an_error_not_a_panic() {
+        for bad in ["[now(-s)..]", "[2026-01-01T00:00:00Z;-1s]", "[now(-5x)..]", "yesterday"] {
+            assert!(super::time_range(bad).is_err(), "{bad}");
         }
+        assert!(super::time_range("[now(-5s)..]").is_ok());
     }
 }

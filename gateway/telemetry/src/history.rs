@@ -11,8 +11,9 @@
 //! `ehps/<rig>/history/**` asks for every key; `ehps/<rig>/history/sensors` (no `/**`) for the
 //! latest sample only.
 //!
-//! What it does not do: persist anything, or read a clock (the caller passes the time in, in the
-//! gateway's unix seconds, the `t_s` the payloads carry).
+//! What it does not do: persist anything, or read a clock (the caller passes the time in: the
+//! gateway's unix seconds when it published the sample, within the queue's delay of the `t_s`
+//! the payload carries).
 
 use std::collections::VecDeque;
 
@@ -81,7 +82,18 @@ impl<T: AsRef<[u8]> + Clone> History<T> {
 
     /// The samples of `key` published in `[from_s, to_s]` (unix s), oldest first.
     pub fn range(&self, key: Key, from_s: f64, to_s: f64) -> Vec<Kept<T>> {
-        self.rings[key.index()].iter().filter(|k| k.t_s >= from_s && k.t_s <= to_s).cloned().collect()
+        self.select(key, |t_s| t_s >= from_s && t_s <= to_s)
+    }
+
+    /// The samples of `key` whose publication time passes `keep`, oldest first (only those are
+    /// cloned).
+    pub fn select(&self, key: Key, keep: impl Fn(f64) -> bool) -> Vec<Kept<T>> {
+        self.rings[key.index()].iter().filter(|k| keep(k.t_s)).cloned().collect()
+    }
+
+    /// The latest sample of `key` whose publication time passes `keep`.
+    pub fn latest(&self, key: Key, keep: impl Fn(f64) -> bool) -> Option<Kept<T>> {
+        self.rings[key.index()].iter().rev().find(|k| keep(k.t_s)).cloned()
     }
 
     /// Samples kept, all keys.

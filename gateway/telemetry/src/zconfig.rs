@@ -183,15 +183,22 @@ fn answers_tcp(endpoint: &str) -> bool {
 /// Turns Zenoh's error on open into one that says what to do.
 pub fn diagnose(at: &Where, error: &str) -> GatewayError {
     let lower = error.to_lowercase();
-    if lower.contains("listener") || lower.contains("address already in use") || lower.contains("bind") {
-        let endpoint = at.listen.iter().find(|e| error.contains(e.as_str())).or(at.listen.first()).cloned();
-        return GatewayError::ListenTaken { endpoint: endpoint.unwrap_or_default(), detail: error.to_string() };
+    let endpoint = || at.listen.iter().find(|e| error.contains(e.as_str())).or(at.listen.first()).cloned();
+    if lower.contains("address already in use") {
+        return GatewayError::ListenTaken { endpoint: endpoint().unwrap_or_default(), detail: error.to_string() };
+    }
+    if lower.contains("listener") || lower.contains("bind") {
+        return GatewayError::Zenoh(format!(
+            "cannot listen on {}: {error} (an address of this machine? e.g. --listen tcp/127.0.0.1:7447)",
+            endpoint().unwrap_or_default()
+        ));
     }
     if lower.contains("unable to connect") {
         if let Some(endpoint) = at.connect.iter().find(|e| answers_tcp(e)) {
             return GatewayError::Refused { endpoint: endpoint.clone(), had_credentials: at.has_user };
         }
-        return GatewayError::Unreachable { endpoints: at.connect.join(", ") };
+        let endpoints = if at.connect.is_empty() { "the configuration's endpoints".to_string() } else { at.connect.join(", ") };
+        return GatewayError::Unreachable { endpoints };
     }
     GatewayError::Zenoh(format!("opening the session: {error}"))
 }

@@ -14,7 +14,8 @@ use ehps_telemetry::telemetry::{Telemetry, TelemetryConfig};
 #[test]
 fn ten_seconds_of_a_1_khz_rig_fit_in_a_few_megabytes() {
     let mut telemetry = Telemetry::new(TelemetryConfig::native(CanIds::default(), "can0").unwrap());
-    let mut history = History::<String>::new(HistoryConfig::default());
+    // as the gateway keeps them: the published bytes behind an `Arc`
+    let mut history = History::<std::sync::Arc<[u8]>>::new(HistoryConfig::default());
     let mut tx = E2eSender::new(CanIds::default());
     let mut samples = Vec::new();
     let (t0, periods) = (1.8e9, 15_000u64); // 15 s: the ring is full and forgetting
@@ -52,13 +53,14 @@ fn ten_seconds_of_a_1_khz_rig_fit_in_a_few_megabytes() {
             telemetry.statistics(k * 1000, t_s, 0, &mut samples);
         }
         for (seq, s) in samples.drain(..).enumerate() {
-            history.push(s.key, t_s, seq as u64, s.payload.to_text());
+            history.push(s.key, t_s, seq as u64, std::sync::Arc::from(s.payload.to_text().as_bytes()));
         }
     }
     let end = t0 + (periods - 1) as f64 * 1e-3;
     let per_key: Vec<(Key, usize)> =
         Key::ALL.into_iter().map(|k| (k, history.range(k, f64::NEG_INFINITY, f64::INFINITY).len())).collect();
-    let mib = history.bytes() as f64 / (1024.0 * 1024.0);
+    // and the `Arc`'s two counts per sample, which `bytes` does not see
+    let mib = (history.bytes() + 16 * history.len()) as f64 / (1024.0 * 1024.0);
     println!("history at the default depth (10 s), native 1 kHz rig: {} samples, {mib:.2} MiB; per key {per_key:?}", history.len());
     // 10 s of each periodic key, to the period (the first sample kept is within the depth)
     let count = |k: Key| per_key.iter().find(|(key, _)| *key == k).map(|(_, n)| *n).unwrap();
