@@ -1,8 +1,8 @@
 //! The lab's Zenoh router (`config/zenohd-lab.json5`, loaded by the `zenoh` crate's router mode,
 //! the engine of `zenohd`, on 127.0.0.1 with scouting off) and its access control: rigs log in
 //! and publish only under their own rig, the viewer only watches, and a refused login ends the
-//! gateway at once with exit code 2 and a message about authentication. When a `zenohd` is on
-//! `PATH` the refused-login case runs against it too.
+//! gateway at once with exit code 2 and a message about authentication; two rigs' demos share it.
+//! When a `zenohd` is on `PATH` the refused-login case runs against it too.
 #![allow(clippy::unwrap_used)]
 
 use std::process::{Command, Stdio};
@@ -161,32 +161,41 @@ async fn the_demo_fails_at_once_without_a_valid_login_or_on_a_taken_port() {
     }
 }
 
-/// A rig's demo with its login, through the router, reaches a viewer, which can also ask for the
-/// recent past (`ehps/<rig>/history/**`).
+/// Two demos, rig1 and rig2 each with its login, share the router and reach one viewer, which can
+/// also ask for a rig's recent past (`ehps/<rig>/history/**`).
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_logged_in_rig_reaches_a_viewer_through_the_router() {
+async fn two_logged_in_rigs_share_the_router_and_reach_a_viewer() {
     let port = free_port();
     let _router = router(port).await;
     let viewer = client(port, "viewer").await;
-    let sub = viewer.declare_subscriber("ehps/rig1/sensors").await.unwrap();
+    let sub = viewer.declare_subscriber("ehps/*/sensors").await.unwrap();
     let dir = tempfile::tempdir().unwrap();
-    let password = repo_root().join("config/zenoh/rig1.password").display().to_string();
-    let out = dir.path().join("out").display().to_string();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut demo = Command::new(bin("gateway"))
-        .args(["demo", "--duration", "30", "--rig", "rig1", "--out", out.as_str(), "--connect", endpoint.as_str()])
-        .args(["--zenoh-user", "rig1", "--zenoh-password-file", password.as_str()])
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut sensors = 0;
+    let mut demos: Vec<_> = ["rig1", "rig2"]
+        .into_iter()
+        .map(|rig| {
+            let password = repo_root().join(format!("config/zenoh/{rig}.password")).display().to_string();
+            let out = dir.path().join(rig).display().to_string();
+            Command::new(bin("gateway"))
+                .args(["demo", "--duration", "30", "--rig", rig, "--out", out.as_str(), "--connect", endpoint.as_str()])
+                .args(["--zenoh-user", rig, "--zenoh-password-file", password.as_str()])
+                .env("RUST_LOG", "warn")
+                .stdin(Stdio::null())
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    let (mut rig1, mut rig2) = (0, 0);
     let deadline = Instant::now() + Duration::from_secs(60);
-    while sensors < 100 && Instant::now() < deadline {
-        if let Ok(Ok(_)) = tokio::time::timeout(Duration::from_millis(200), sub.recv_async()).await {
-            sensors += 1;
+    while (rig1 < 100 || rig2 < 100) && Instant::now() < deadline {
+        if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(200), sub.recv_async()).await {
+            match s.key_expr().as_str() {
+                "ehps/rig1/sensors" => rig1 += 1,
+                "ehps/rig2/sensors" => rig2 += 1,
+                other => panic!("{other}"),
+            }
         }
     }
     let history = viewer.get("ehps/rig1/history/sensors/**?_time=[now(-10s)..]").await.unwrap();
@@ -199,11 +208,15 @@ async fn a_logged_in_rig_reaches_a_viewer_through_the_router() {
         }
     }
     seqs.sort_unstable();
-    // stopped as a user stops it, once the viewer has what it asked for
-    let _ = Command::new("kill").args(["-INT", &demo.id().to_string()]).status();
-    let status = demo.wait().unwrap();
-    assert!(status.success(), "{status:?}");
-    assert!(sensors >= 100, "{sensors} sensors samples reached the viewer");
+    // stopped as a user stops them, once the viewer has what it asked for
+    for demo in &mut demos {
+        let _ = Command::new("kill").args(["-INT", &demo.id().to_string()]).status();
+    }
+    for demo in &mut demos {
+        let status = demo.wait().unwrap();
+        assert!(status.success(), "{status:?}");
+    }
+    assert!(rig1 >= 100 && rig2 >= 100, "sensors samples at the viewer: rig1 {rig1}, rig2 {rig2}");
     // the history holds at least what reached the viewer live before the query, without a gap
     assert!(seqs.len() >= 100, "history answered with {} samples", seqs.len());
     assert!(seqs.windows(2).all(|w| w[1] == w[0] + 1), "{seqs:?}");
