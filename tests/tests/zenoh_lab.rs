@@ -107,11 +107,11 @@ async fn a_refused_login_is_an_authentication_error_not_a_hang() {
     let _router = router(port).await;
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let none = within(zconfig::open(zconfig::client(std::slice::from_ref(&endpoint), None).unwrap())).await;
-    let e = none.err().expect("no credentials, no session").to_string();
+    let e = none.map(|_| ()).expect_err("no credentials, no session").to_string();
     assert!(e.contains("authentication failed (no credentials were given)"), "{e}");
     let wrong = Credentials { user: "rig1".into(), password: "not-it".into() };
     let e = within(zconfig::open(zconfig::client(&[endpoint], Some(&wrong)).unwrap())).await;
-    let e = e.err().expect("refused").to_string();
+    let e = e.map(|_| ()).expect_err("refused").to_string();
     assert!(e.contains("was not accepted"), "{e}");
 }
 

@@ -218,6 +218,7 @@ pub fn open_blocking(config: zenoh::Config) -> Result<zenoh::Session, GatewayErr
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
