@@ -15,7 +15,9 @@ fn a_short_soak_reports_periods_sequence_errors_trips_and_memory() {
         serde_json::from_str(&std::fs::read_to_string(out.join("soak.json")).unwrap()).unwrap();
     eprintln!("{report:#}");
     let n = |k: &str| report[k].as_f64().unwrap_or_else(|| panic!("{k} missing: {report}"));
-    assert!((8.5..12.0).contains(&n("wall_s")), "9 s of wall time");
+    // 9 s of loop, then the nodes' wind-down: under a loaded CI machine that end took 3.6 s once
+    // (12.6 s in all); the bound is there to catch a loop that does not stop
+    assert!((8.5..20.0).contains(&n("wall_s")), "9 s of wall time and the wind-down");
     assert!(n("periods") > 0.8 * n("periods_expected"), "the loop ran at its rate");
     assert_eq!(n("missed_periods"), n("periods_expected") - n("periods"));
     assert!(n("steps") > 0.0 && n("steps") <= n("periods"));
