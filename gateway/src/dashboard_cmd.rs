@@ -1,6 +1,5 @@
 //! `gateway dashboard`: the live browser dashboard (ehps-dashboard) on a Zenoh session.
 
-use anyhow::Context;
 use ehps_cli::usage;
 use ehps_dashboard::{Dashboard, DashboardError};
 use ehps_telemetry::zconfig::Fallback;
@@ -22,11 +21,7 @@ pub struct DashboardArgs {
 pub fn run(args: &DashboardArgs) -> anyhow::Result<()> {
     // a client of tcp/127.0.0.1:7447 by default; a router that does not answer ends it here
     let session = crate::zenoh_args::open(args.zenoh.config(Fallback::Connect)?)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the runtime")?;
+    let runtime = crate::runtime()?;
     runtime.block_on(async {
         let dashboard = Dashboard::bind(args.http).await.map_err(|e| match &e {
             DashboardError::Bind { source, .. } if source.kind() == std::io::ErrorKind::AddrInUse => {

@@ -237,11 +237,7 @@ fn run_config(
 fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::Result<()> {
     let (config, zenoh) = run_config(bus, telemetry, drive)?;
     let session = zenoh_args::open(zenoh)?;
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .context("starting the runtime")?;
+    let runtime = runtime()?;
     runtime.block_on(async {
         // the sensor map's 29-bit messages are decoded; other extended frames stop in the transport
         let extended: Vec<u32> = config.telemetry.sensor_map.messages().filter(|m| m.extended).map(|m| m.id).collect();
@@ -266,6 +262,11 @@ fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::R
         let _ = session.close().await;
         anyhow::Ok(())
     })
+}
+
+/// The runtime of `run` and `dashboard`: two workers, the bus (or the page) and Zenoh's side.
+fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
+    tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().context("starting the runtime")
 }
 
 fn main() -> ExitCode {

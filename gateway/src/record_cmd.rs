@@ -53,6 +53,19 @@ struct Received {
     zenoh_time_ns: Option<u64>,
 }
 
+impl Received {
+    /// The sample as the recorder takes it.
+    fn incoming(&self) -> Incoming<'_> {
+        Incoming {
+            key_expr: &self.key_expr,
+            payload: &self.payload,
+            attachment: self.attachment.as_deref(),
+            receive_time_ns: self.receive_time_ns,
+            zenoh_time_ns: self.zenoh_time_ns,
+        }
+    }
+}
+
 fn unix_now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
@@ -255,13 +268,7 @@ fn record(
         }
         match rx.recv_timeout(wait) {
             Ok(r) => {
-                recorder.record(&Incoming {
-                    key_expr: &r.key_expr,
-                    payload: &r.payload,
-                    attachment: r.attachment.as_deref(),
-                    receive_time_ns: r.receive_time_ns,
-                    zenoh_time_ns: r.zenoh_time_ns,
-                })?;
+                recorder.record(&r.incoming())?;
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break "subscriber closed",
@@ -273,13 +280,7 @@ fn record(
     let drain_until = Instant::now() + Duration::from_secs(2);
     while Instant::now() < drain_until {
         let Ok(r) = rx.try_recv() else { break };
-        recorder.record(&Incoming {
-            key_expr: &r.key_expr,
-            payload: &r.payload,
-            attachment: r.attachment.as_deref(),
-            receive_time_ns: r.receive_time_ns,
-            zenoh_time_ns: r.zenoh_time_ns,
-        })?;
+        recorder.record(&r.incoming())?;
     }
     drop(rx);
     if let Err(e) = subscriber.undeclare().wait() {
