@@ -86,6 +86,33 @@ fn enter_trouble<N: Node>(in_trouble: &mut bool, node: &mut N) {
     }
 }
 
+/// The node's timer at `now_us`, and what it sent; transient trouble is reported and recovered
+/// from, and only a lasting error is returned.
+async fn fire_timer<N: Node, T: Transport>(
+    node: &mut N,
+    transport: &mut T,
+    out: &mut Vec<CanFrame>,
+    report: &mut RunReport,
+    in_trouble: &mut bool,
+    now_us: u64,
+) -> Result<(), BusError> {
+    node.on_timer(now_us, out);
+    match flush(transport, out, report).await {
+        Ok(()) => Ok(()),
+        Err(e) if e.is_transient() => {
+            enter_trouble(in_trouble, node);
+            tracing::warn!("{}: {e}", transport.interface());
+            if e.needs_reopen() {
+                if let Err(e) = transport.recover().await {
+                    tracing::warn!("{}: {e}", transport.interface());
+                }
+            }
+            Ok(())
+        }
+        Err(e) => Err(e),
+    }
+}
+
 /// Hands every event the node has queued to `on_event`.
 fn drain<N: Node>(node: &mut N, on_event: &mut impl FnMut(NodeEvent<N::Step>)) {
     while let Some(event) = node.poll_event() {
@@ -116,12 +143,29 @@ pub async fn run_node<N: Node, T: Transport>(
     // tokio's, which they can advance.
     let hires = (!tokio_clock_paused()).then(crate::HiResTimer::new);
     tokio::pin!(stop);
+    let mut timer_went_first = false;
     let result = loop {
         drain(node, &mut on_event);
         if node.finished() {
             break Ok(());
         }
-        let deadline = node.next_deadline_us().map(|us| start + Duration::from_micros(us));
+        let deadline_us = node.next_deadline_us();
+        // A deadline that has passed goes before the next frame: with frames always waiting (a
+        // busy bus, or a slow machine where handling one takes as long as the next takes to come)
+        // the select below takes the frame first every time, and a node's periodic work (its
+        // period, a heartbeat) starved. Seen in the test VM: a CiA 402 drive that answered every
+        // SDO and SYNC but sent no heartbeat for a second, and was declared lost.
+        // Served here once, then the select has its turn (frames, the stop), so a node whose
+        // deadline stays in the past cannot shut the bus out either.
+        if !timer_went_first && deadline_us.is_some_and(|d| now_us() >= d) {
+            timer_went_first = true;
+            if let Err(e) = fire_timer(node, transport, &mut out, &mut report, &mut in_trouble, now_us()).await {
+                break Err(e);
+            }
+            continue;
+        }
+        timer_went_first = false;
+        let deadline = deadline_us.map(|us| start + Duration::from_micros(us));
         if let Some(h) = &hires {
             h.set(deadline.map(|d| d.into_std()));
         }
@@ -197,19 +241,8 @@ pub async fn run_node<N: Node, T: Transport>(
                 Err(e) => break Err(e),
             },
             () = timer => {
-                node.on_timer(now_us(), &mut out);
-                match flush(transport, &mut out, &mut report).await {
-                    Ok(()) => {}
-                    Err(e) if e.is_transient() => {
-                        enter_trouble(&mut in_trouble, node);
-                        tracing::warn!("{}: {e}", transport.interface());
-                        if e.needs_reopen() {
-                            if let Err(e) = transport.recover().await {
-                                tracing::warn!("{}: {e}", transport.interface());
-                            }
-                        }
-                    }
-                    Err(e) => break Err(e),
+                if let Err(e) = fire_timer(node, transport, &mut out, &mut report, &mut in_trouble, now_us()).await {
+                    break Err(e);
                 }
             }
         }

@@ -43,9 +43,11 @@ KILL_PERIOD = 0.050  # the kill scenarios and the peers run at 20 Hz
 # timeout that fires on time shows in a capture up to this much later. The exact timeouts are
 # tested on a virtual clock (canopen/src, tests/tests/canopen_rig.rs).
 STALL_ALLOWANCE = 0.100
-# `controller simulate --scenario <scenarios/paper-1khz-bus.toml with rate_hz = 100, duration_s =
-# 8> --algorithm pid`: the offline study of the 100 Hz PID loop
-OFFLINE_RMS_M, OFFLINE_MAX_M = 7.5966e-3, 12.0428e-3
+# `controller simulate --scenario <scenarios/paper-1khz-bus.toml with rate_hz = 50, duration_s =
+# 8> --algorithm pid`: the offline study of the 50 Hz PID loop. The loop runs at 50 Hz in the VM:
+# at 100 Hz the plant, the controller and candump kept this VM's one CPU busy all the time (top:
+# 0 % idle), and a loaded host made it miss whole heartbeat periods.
+OFFLINE_RMS_M, OFFLINE_MAX_M = 7.6093e-3, 11.9794e-3
 # On vcan the loop has what the offline study has not: the SYNC → sensors → step → RPDO chain's
 # latency (about 1 ms here) and the VM's stalls of tens of ms, each of which holds a target for
 # several periods. The RMS, over 400 samples, moves little (×1.06 and ×1.07 measured in two runs);
@@ -53,9 +55,10 @@ OFFLINE_RMS_M, OFFLINE_MAX_M = 7.5966e-3, 12.0428e-3
 # host's two CPUs busy beside the VM), so it gets more room. A wrong scale, sign or a loop that
 # lost samples is far outside both.
 RMS_MARGIN, MAX_MARGIN = 1.2, 1.5
-# 8 s at 100 Hz is 800 periods; the controller's SYNC is drift-free and skips the ticks a VM stall
-# swallowed rather than sending a burst (788 steps measured on an idle host, 762 on a busy one)
-MIN_PERIODS = 720
+# 8 s at 50 Hz is 400 periods; the controller's SYNC is drift-free and skips the ticks a VM stall
+# swallowed rather than sending a burst (at 100 Hz: 788 of 800 steps on an idle host, 762 on a busy
+# one)
+MIN_PERIODS = 360
 
 
 def out(name, written=False):
@@ -138,7 +141,7 @@ def status_timeline(db, rows):
 
 
 # ---------------------------------------------------------------------------------------------
-# cia402: the controller as master of the emulated drive, PID at 100 Hz, 8 s, the rig's sensors
+# cia402: the controller as master of the emulated drive, PID at 50 Hz, 8 s, the rig's sensors
 
 
 def test_cia402_loop_ran_to_the_end():
@@ -146,7 +149,7 @@ def test_cia402_loop_ran_to_the_end():
     assert rc("cia402-plant.rc") == "0", text("cia402-plant.txt")[-3000:]
     txt = text("cia402-ctrl.txt")
     assert "state disabled -> running" in txt, txt[-3000:]
-    # 8 s of control time at 100 Hz: 800 steps, less those a VM stall swallowed
+    # 8 s of control time at 50 Hz: 400 steps, less those a VM stall swallowed
     assert log_value(txt, "steps") >= MIN_PERIODS and log_value(txt, "trips") == 0, txt[-1500:]
 
 
@@ -216,9 +219,9 @@ def test_cia402_rig_sensors_decode_with_the_rig_dbc(rig_db):
     assert all((b - a) % 16 == 1 for a, b in zip(counters, counters[1:])), "E2E counter steps by one"
 
 
-def test_cia402_tracking_is_within_the_offline_100hz_bounds(db):
+def test_cia402_tracking_is_within_the_offline_50hz_bounds(db):
     diag = [db.decode_message(DIAG, d)["TrackingError"] for _, d in std(frames("cia402.candump"), DIAG)]
-    assert len(diag) >= 380, len(diag)  # one every second step
+    assert len(diag) >= MIN_PERIODS, len(diag)  # ControllerDiag at 50 Hz: one every step
     rms = math.sqrt(sum(e * e for e in diag) / len(diag))
     peak = max(abs(e) for e in diag)
     report = f"RMS e {rms * 1e3:.2f} mm (offline {OFFLINE_RMS_M * 1e3:.2f}), max |e| {peak * 1e3:.2f} mm (offline {OFFLINE_MAX_M * 1e3:.2f})"

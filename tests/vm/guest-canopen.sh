@@ -3,7 +3,7 @@
 # tests/vm/run` runs only these, with the same two arguments as guest-tests.sh):
 # the controller as CiA 402 master of the emulated rig with the rig's DBC-mapped sensors, the
 # processes killed under it, and independent python-canopen peers on either side (the emulator's
-# drive under a python master, the controller over a python LocalNode drive). At 100 Hz (the
+# drive under a python master, the controller over a python LocalNode drive). At 50 Hz (the
 # loop) and 20 Hz (the kills, the peers): this VM stalls for tens of ms; vm-drive.toml and
 # vm-sensor-map.toml (tests/vm/frames.py) give heartbeat and message timeouts that such stalls
 # do not reach. tests/python/test_vcan_canopen.py checks the results.
@@ -11,20 +11,19 @@ if [ -z "${PLANT:-}" ]; then
   set -u
   REPO=$1
   OUT=$2
-  PLANT=$REPO/target/release/plant-emulator
-  CTRL=$REPO/target/release/controller
   export RUST_LOG=${RUST_LOG:-info}
   step() { echo "== $(date +%T.%N | cut -c1-12) $*"; }
+  . "$REPO/tests/vm/guest-binaries.sh"
 fi
 
-step "CiA 402: the controller as master of the emulated drive, DBC-mapped sensors, the paper's scenario (real time, 100 Hz)"
+step "CiA 402: the controller as master of the emulated drive, DBC-mapped sensors, the paper's scenario (real time, 50 Hz)"
 candump -L -r 8388608 vcan0 > "$OUT/cia402.candump" &
 DUMP=$!
 sleep 0.3
-"$PLANT" run --bus vcan0 --rate 100 --drive cia402 --drive-config "$OUT/vm-drive.toml" \
+"$PLANT" run --bus vcan0 --rate 50 --drive cia402 --drive-config "$OUT/vm-drive.toml" \
   --sensor-map "$OUT/vm-sensor-map.toml" > "$OUT/cia402-plant.txt" 2>&1 &
 P=$!
-timeout 120 "$CTRL" run --bus vcan0 --algorithm pid --rate 100 --duration 8 --arm --drive cia402 \
+timeout 120 "$CTRL" run --bus vcan0 --algorithm pid --rate 50 --duration 8 --arm --drive cia402 \
   --drive-config "$OUT/vm-drive.toml" --sensor-map "$OUT/vm-sensor-map.toml" \
   --node-config "$OUT/vm-ctrl-node.toml" > "$OUT/cia402-ctrl.txt" 2>&1
 echo $? > "$OUT/cia402-ctrl.rc"

@@ -5,10 +5,9 @@
 set -u
 REPO=$1
 OUT=$2
-PLANT=$REPO/target/release/plant-emulator
-CTRL=$REPO/target/release/controller
 export RUST_LOG=${RUST_LOG:-info}
 step() { echo "== $(date +%T.%N | cut -c1-12) $*"; }
+. "$REPO/tests/vm/guest-binaries.sh"
 
 step "lock-step closed loop: the paper's scenario, 6 s of control time at 1 kHz"
 candump -L -r 8388608 vcan0 > "$OUT/lockstep.candump" &
