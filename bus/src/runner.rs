@@ -373,4 +373,61 @@ mod tests {
         assert_eq!(node.trouble, [false, true, false, true], "each spell of trouble reported once, then its end");
         assert_eq!(report.bus_errors, 3);
     }
+
+    /// A frame always waiting: each one takes 100 µs of (virtual) time to come.
+    struct Flood;
+
+    impl Transport for Flood {
+        async fn send(&mut self, _frame: &CanFrame) -> Result<(), BusError> {
+            Ok(())
+        }
+        async fn recv(&mut self) -> Result<CanFrame, BusError> {
+            tokio::time::advance(Duration::from_micros(100)).await;
+            CanFrame::new(0x101, &[0; 8]).map_err(|e| BusError::Io { interface: "f".into(), source: std::io::Error::other(e) })
+        }
+        fn interface(&self) -> &str {
+            "flood"
+        }
+    }
+
+    /// A node with a period of 1 ms that counts its periods and the frames it sees.
+    #[derive(Default)]
+    struct Periodic {
+        next_us: u64,
+        periods: u32,
+        frames: u32,
+    }
+
+    impl Node for Periodic {
+        type Step = ();
+        fn on_frame(&mut self, _: u64, _: &CanFrame, _: &mut Vec<CanFrame>) {
+            self.frames += 1;
+        }
+        fn on_timer(&mut self, now_us: u64, _: &mut Vec<CanFrame>) {
+            if now_us >= self.next_us {
+                self.periods += 1;
+                self.next_us = now_us + 1000;
+            }
+        }
+        fn next_deadline_us(&self) -> Option<u64> {
+            Some(self.next_us)
+        }
+        fn on_shutdown(&mut self, _: u64, _: &mut Vec<CanFrame>) {}
+        fn on_bus_trouble(&mut self, _: bool) {}
+        fn poll_event(&mut self) -> Option<NodeEvent<()>> {
+            None
+        }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_node_keeps_its_period_while_frames_never_stop_coming() {
+        // before: the select took the waiting frame first whenever one was there, and this node
+        // got 50 of its 100 periods (in the VM, a drive's heartbeat not once in a second)
+        let mut node = Periodic::default();
+        run_node(&mut node, &mut Flood, tokio::time::sleep(Duration::from_millis(100)), |_| {})
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(node.frames >= 900, "the frames were handled too: {}", node.frames);
+        assert!((95..=101).contains(&node.periods), "{} periods in 100 ms of 1 ms", node.periods);
+    }
 }
