@@ -130,3 +130,38 @@ fn the_transition_timeout_must_span_three_control_periods() {
     assert!(Cia402Master::new(DriveConfig::default(), 0).is_err());
     assert!(Cia402Master::new(DriveConfig { node_id: 0, ..DriveConfig::default() }, 1_000).is_err());
 }
+
+/// The TPDO a drive sends after a SYNC: statusword and velocity actual (0x184 for node 4).
+fn tpdo(statusword: u16, velocity: i32) -> CanFrame {
+    let mut data = statusword.to_le_bytes().to_vec();
+    data.extend_from_slice(&velocity.to_le_bytes());
+    CanFrame::new(0x184, &data).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn trips(m: &mut Cia402Master) -> Vec<TripCause> {
+    std::iter::from_fn(|| m.poll_event())
+        .filter_map(|e| match e {
+            MasterEvent::Tripped(cause) => Some(cause),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_statusword_fault_or_leaving_operation_trips_without_an_emcy() {
+    // a drive that faults, or drops out of operation enabled, but whose EMCY is lost or never
+    // sent: the statusword in its TPDO alone must trip the master (issue 10's "statusword fault")
+    let (mut m, _drive, now) = running(DriveConfig::default());
+    while m.poll_event().is_some() {}
+    m.on_frame(now, &tpdo(0x0637, 0), &mut Vec::new());
+    assert_eq!(trips(&mut m), vec![], "operation enabled is no trip");
+    m.on_frame(now + 1_000, &tpdo(0x0638, 0), &mut Vec::new());
+    assert_eq!(trips(&mut m), vec![TripCause::Fault { statusword: 0x0638 }]);
+
+    let (mut m, _drive, now) = running(DriveConfig::default());
+    while m.poll_event().is_some() {}
+    // switched on (0x0233): the drive left operation enabled by itself
+    m.on_frame(now, &tpdo(0x0233, 0), &mut Vec::new());
+    let t = trips(&mut m);
+    assert!(matches!(t.as_slice(), [TripCause::LeftOperationEnabled { .. }]), "{t:?}");
+}
