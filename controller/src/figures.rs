@@ -65,7 +65,7 @@ const FONT_PATHS: &[&str] = &[
 ];
 
 /// Registers a TrueType font for the labels (plotters draws no text without one).
-fn ensure_font() -> anyhow::Result<()> {
+pub(crate) fn ensure_font() -> anyhow::Result<()> {
     static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     REGISTERED
         .get_or_init(|| {
@@ -80,7 +80,7 @@ fn ensure_font() -> anyhow::Result<()> {
         .map_err(|e| anyhow!(e))
 }
 
-fn colour(i: usize) -> RGBColor {
+pub(crate) fn colour(i: usize) -> RGBColor {
     [RGBColor(0, 150, 0), RGBColor(30, 90, 220), RGBColor(150, 50, 170), RGBColor(220, 30, 30)][i % 4]
 }
 

@@ -47,13 +47,14 @@ impl Default for ControllerConfig {
     }
 }
 
-/// Lays `over` onto `base`, table by table.
-fn merge(base: &mut toml::Value, over: toml::Value) {
+/// Lays `over` onto `base`, table by table (a key of `over` replaces the same key of `base`, a
+/// table merges into the same table).
+pub(crate) fn merge_toml(base: &mut toml::Value, over: toml::Value) {
     match (base, over) {
         (toml::Value::Table(b), toml::Value::Table(o)) => {
             for (k, v) in o {
                 match b.get_mut(&k) {
-                    Some(slot) => merge(slot, v),
+                    Some(slot) => merge_toml(slot, v),
                     None => {
                         b.insert(k, v);
                     }
@@ -72,7 +73,7 @@ impl ControllerConfig {
         let config = |e: &dyn std::fmt::Display| ControlError::Config(e.to_string());
         let over: toml::Value = toml::from_str(text).map_err(|e| config(&e))?;
         let mut base = toml::Value::try_from(Self::default()).map_err(|e| config(&e))?;
-        merge(&mut base, over);
+        merge_toml(&mut base, over);
         let c: Self = base.try_into().map_err(|e: toml::de::Error| config(&e))?;
         c.validate()?;
         Ok(c)

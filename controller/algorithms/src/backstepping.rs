@@ -32,9 +32,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::acnn::{Acnn, AcnnConfig, AcnnStep};
 use crate::levant::{Levant, LevantConfig};
+use crate::observer::{DisturbanceObserver, ObserverConfig};
+use crate::shaper::{ReferenceShaper, ShaperConfig};
 use crate::rbf::RbfApproximator;
-use crate::types::{ControlInput, Internals};
-use ehps_plant_model::saturate;
+use crate::types::{clamp_command, ControlInput, Internals};
 
 /// Backstepping gains (Table 2) and limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -199,6 +200,15 @@ pub struct BacksteppingConfig {
     pub acnn_outer: AcnnConfig,
     /// Network scheduling (K_3, η_3) on e3.
     pub acnn_inner: AcnnConfig,
+    /// The mechanics' extended-state observer (not in the paper; `bandwidth_rad_s = 0` is the
+    /// paper's design): its estimate of the force the nominal mechanics miss enters f2.
+    pub disturbance_observer: ObserverConfig,
+    /// Take the velocity for e2 from the observer instead of Levant's differentiator (the
+    /// observer's uses the measured force; Levant's only the position).
+    pub velocity_from_observer: bool,
+    /// The reference shaper (not in the paper; `enabled = false` is the paper's design): a step
+    /// becomes an approach the pump can follow.
+    pub shaper: ShaperConfig,
 }
 
 impl Default for BacksteppingConfig {
@@ -217,7 +227,23 @@ impl BacksteppingConfig {
             gain_scheduling: true,
             acnn_outer: AcnnConfig { input_scale: 2.5e-4, ..AcnnConfig::default() },
             acnn_inner: AcnnConfig { input_scale: 20.0, ..AcnnConfig::default() },
+            disturbance_observer: ObserverConfig::default(),
+            // Levant's, as the paper: the observer's own speed estimate tracks better on
+            // friction and noise but with a command delay of two periods (what a bus adds) the
+            // loop on it went unstable (157 mm, scenarios/robustness.toml, case delay-2)
+            velocity_from_observer: false,
+            shaper: ShaperConfig::default(),
         }
+    }
+
+    /// The proposed design exactly as the paper gives it: no load estimate, no observer.
+    pub fn paper() -> Self {
+        let mut c = Self::model_free();
+        c.gains.gamma_load = 0.0;
+        c.disturbance_observer = ObserverConfig::off();
+        c.velocity_from_observer = false;
+        c.shaper = ShaperConfig::off();
+        c
     }
 
     /// Defaults of the model-based BSMC: Table 2's gains; its velocity estimate feeds the model's
@@ -227,6 +253,9 @@ impl BacksteppingConfig {
         Self {
             levant: LevantConfig { signal_scale_m: 5.0, ..LevantConfig::default() },
             acnn_outer: AcnnConfig { input_scale: 1.0e-4, ..AcnnConfig::default() },
+            disturbance_observer: ObserverConfig::off(),
+            velocity_from_observer: false,
+            shaper: ShaperConfig::off(),
             ..Self::model_free()
         }
     }
@@ -254,6 +283,11 @@ impl BacksteppingConfig {
         crate::error::require_positive(
             "levant",
             &[("alpha1", l.alpha1), ("alpha2", l.alpha2), ("alpha3", l.alpha3), ("signal_scale_m", l.signal_scale_m)],
+        )?;
+        let o = &self.disturbance_observer;
+        crate::error::require_non_negative(
+            "disturbance_observer",
+            &[("bandwidth_rad_s", o.bandwidth_rad_s), ("limit_n", o.limit_n)],
         )?;
         self.acnn_outer.validate("acnn_outer")?;
         self.acnn_inner.validate("acnn_inner")
@@ -295,8 +329,10 @@ pub struct BsmcOutput {
     pub td_error: [f64; 2],
     /// Critic values of the outer and inner networks.
     pub value: [f64; 2],
-    /// Estimate of the external load F̂_ext.
+    /// Estimate of the external load F̂_ext (the integral law).
     pub load_estimate_n: f64,
+    /// The observer's estimate of the force the nominal mechanics miss, d̂ (0 when off).
+    pub disturbance_n: f64,
 }
 
 impl Internals for BsmcOutput {
@@ -337,6 +373,7 @@ impl Internals for BsmcOutput {
             "V_outer",
             "V_inner",
             "F_ext_hat",
+            "d_hat",
         ]
     }
     fn write_values(&self, out: &mut [f64]) {
@@ -361,6 +398,7 @@ impl Internals for BsmcOutput {
             self.value[0],
             self.value[1],
             self.load_estimate_n,
+            self.disturbance_n,
         ]);
     }
 }
@@ -372,6 +410,9 @@ pub struct Backstepping<H> {
     mechanics: Mechanics,
     hydraulics: H,
     levant: Levant,
+    observer: Option<DisturbanceObserver>,
+    velocity_from_observer: bool,
+    shaper: ReferenceShaper,
     schedulers: Option<(Acnn, Acnn)>,
     rng: Pcg64,
     x3d_prev: Option<f64>,
@@ -401,6 +442,12 @@ impl<H: Hydraulics> Backstepping<H> {
             mechanics,
             hydraulics,
             levant: Levant::new(config.levant.clone()),
+            observer: config
+                .disturbance_observer
+                .enabled()
+                .then(|| DisturbanceObserver::new(config.disturbance_observer.clone())),
+            velocity_from_observer: config.velocity_from_observer,
+            shaper: ReferenceShaper::new(config.shaper.clone()),
             schedulers,
             rng: Pcg64::seed_from_u64(seed),
             x3d_prev: None,
@@ -414,9 +461,22 @@ impl<H: Hydraulics> Backstepping<H> {
     /// One control step of `dt_s`.
     pub fn step(&mut self, input: &ControlInput, dt_s: f64) -> BsmcOutput {
         let g = &self.gains;
-        let r = &input.reference;
+        let r = &self.shaper.step(&input.reference, input.x_m, dt_s);
         let est = self.levant.step(input.x_m, dt_s);
-        let v_hat = est.v_m_s;
+        // With the observer, the mechanics both it and f2 use: the data sheet's mass and viscous
+        // friction, and the Coulomb term only when configured (else it is part of d̂, which
+        // then carries all of the force the mass and the viscous term do not explain).
+        let m = match &self.observer {
+            Some(o) if !o.config().coulomb_in_model => Mechanics { b2_n: 0.0, ..self.mechanics },
+            _ => self.mechanics,
+        };
+        let x3 = input.p1_pa * m.a1_m2 - input.p2_pa * m.a2_m2;
+        let observed = self.observer.as_mut().map(|o| o.step(input.x_m, x3, &m, dt_s));
+        let v_hat = match observed {
+            Some(o) if self.velocity_from_observer => o.v_m_s,
+            _ => est.v_m_s,
+        };
+        let disturbance_n = observed.map_or(0.0, |o| o.d_n);
         let e1 = input.x_m - r.x_m;
         let e2 = v_hat - r.v_m_s;
         let s = e2 + g.lambda * e1;
@@ -429,9 +489,8 @@ impl<H: Hydraulics> Backstepping<H> {
         };
         let [k_s, eta_s] = outer.gains;
         let [k_3, eta_3] = inner.gains;
-        let m = &self.mechanics;
         let g2 = 1.0 / m.m_kg;
-        let f2 = m.f2(v_hat) - self.load_estimate_n / m.m_kg;
+        let f2 = m.f2(v_hat) - (self.load_estimate_n + disturbance_n) / m.m_kg;
         let x3d = (-f2 + r.a_m_s2 - g.lambda * e2 - k_s * s - eta_s * (s / g.delta).tanh()) / g2;
         // Conditional integration, as in the PID: while the pump is saturated the error is not the
         // load's doing, and integrating it would wind the estimate up.
@@ -439,7 +498,6 @@ impl<H: Hydraulics> Backstepping<H> {
             self.load_estimate_n =
                 (self.load_estimate_n - dt_s * g.gamma_load * s).clamp(-g.load_limit_n, g.load_limit_n);
         }
-        let x3 = input.p1_pa * m.a1_m2 - input.p2_pa * m.a2_m2;
         let e3 = x3 - x3d;
         let raw = self.x3d_prev.map_or(0.0, |prev| (x3d - prev) / dt_s);
         self.x3d_prev = Some(x3d);
@@ -450,7 +508,7 @@ impl<H: Hydraulics> Backstepping<H> {
         let g3_div = g3_hat.max(1.0);
         let sign_e3 = if e3 == 0.0 { 0.0 } else { e3.signum() };
         let u_unsat = (-f3_hat + self.x3d_dot - g2 * s - k_3 * e3 - eta_3 * sign_e3) / g3_div;
-        let u = saturate(u_unsat, g.u_max);
+        let u = clamp_command(u_unsat, g.u_max);
         self.saturated = u != u_unsat;
         self.hydraulics.adapt(e3, u, dt_s);
         self.e3_prev = e3;
@@ -472,6 +530,7 @@ impl<H: Hydraulics> Backstepping<H> {
             td_error: [outer.td_error, inner.td_error],
             value: [outer.value, inner.value],
             load_estimate_n: self.load_estimate_n,
+            disturbance_n,
         }
     }
 }

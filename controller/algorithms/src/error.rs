@@ -21,6 +21,10 @@ pub enum ControlError {
     /// A configuration file did not parse; the text is the parser's, naming key and position.
     #[error("{0}")]
     Config(String),
+    /// A robustness sweep's specification, draw, shard or merge is unusable; the text names the
+    /// case or section and the key (`case \`load+2kN\`: plant: unknown field \`F_exx\``).
+    #[error("sweep: {0}")]
+    Sweep(String),
 }
 
 /// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and > 0.

@@ -23,8 +23,7 @@
 use ehps_protocol::GainPair;
 use serde::{Deserialize, Serialize};
 
-use crate::types::{ControlInput, Internals};
-use ehps_plant_model::saturate;
+use crate::types::{clamp_command, ControlInput, Internals};
 
 /// PID gains and limits.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -131,7 +130,7 @@ impl Pid {
         let i_v = self.integral_v;
         let u_unsat_v = p_v + i_v + d_v;
         PidOutput {
-            u_v: saturate(u_unsat_v, g.u_max),
+            u_v: clamp_command(u_unsat_v, g.u_max),
             u_unsat_v,
             e_m,
             p_v,
@@ -241,6 +240,17 @@ mod tests {
         assert!((at_step.d_v - before.d_v).abs() < 1e-9, "d {} -> {} V", before.d_v, at_step.d_v);
         // the command moves by the P (and I) terms only
         assert!((at_step.p_v - 500.0 * (0.30 - x)).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_nan_reaches_the_output_as_a_nan_not_as_zero() {
+        // the safety supervisor trips on a non-finite command (`limit_speed`); a clamp that made
+        // it 0 V would send a stopped pump with Enable = 1 and no fault (issue 9, defect 9)
+        let mut pid = Pid::new(PidGains::default());
+        let out = pid.step_with_gains(&input(0.25, f64::NAN), 500.0, 200.0, DT);
+        assert!(out.u_v.is_nan(), "{out:?}");
+        let mut fresh = Pid::new(PidGains::default());
+        assert_eq!(fresh.step_with_gains(&input(0.30, 0.25), 500.0, 200.0, DT).u_v, 10.0, "a large error still clamps");
     }
 
     #[test]

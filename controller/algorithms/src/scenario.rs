@@ -1,6 +1,6 @@
-//! Scenarios of the closed-loop study: reference trajectory, duration, control rate, sensors and
-//! external load, from TOML. The default is the paper's: x_d = 0.25 + 0.15·sin(π·t/5) m for 20 s
-//! at 10 kHz, ideal sensors, no load.
+//! Scenarios of the closed-loop study: reference trajectory, duration, control rate, sensors,
+//! external load and command delay, from TOML. The default is the paper's: x_d = 0.25 +
+//! 0.15·sin(π·t/5) m for 20 s at 10 kHz, ideal sensors, no load, no delay.
 
 use ehps_plant_model::SensorConfig;
 use serde::{Deserialize, Serialize};
@@ -204,7 +204,15 @@ pub struct Scenario {
     pub sensors: SensorConfig,
     /// External load.
     pub load: LoadProfile,
+    /// Control periods between computing a command and the plant receiving it (what the bus
+    /// adds): the command of step k acts from step k + `delay_periods` on; before the first one
+    /// arrives the plant holds 0 V. At most [`MAX_DELAY_PERIODS`].
+    pub delay_periods: u32,
 }
+
+/// Largest [`Scenario::delay_periods`] accepted: a second at 1 kHz, far beyond any bus, and a
+/// bound on the command buffer the study allocates.
+pub const MAX_DELAY_PERIODS: u32 = 1000;
 
 impl Default for Scenario {
     fn default() -> Self {
@@ -215,6 +223,7 @@ impl Default for Scenario {
             reference: ReferenceSpec::default(),
             sensors: SensorConfig { quantize: false, ..SensorConfig::default() },
             load: LoadProfile::default(),
+            delay_periods: 0,
         }
     }
 }
@@ -251,6 +260,12 @@ impl Scenario {
             if !(period_s.is_finite() && *period_s > 0.0) {
                 return Err(ControlError::Scenario(format!("load.period_s = {period_s} must be > 0")));
             }
+        }
+        if self.delay_periods > MAX_DELAY_PERIODS {
+            return Err(ControlError::Scenario(format!(
+                "delay_periods = {} must be at most {MAX_DELAY_PERIODS}",
+                self.delay_periods
+            )));
         }
         Ok(())
     }
@@ -290,6 +305,17 @@ mod tests {
         };
         assert!(outside.validate(0.5).is_err());
         assert!(Scenario { duration_s: -1.0, ..Scenario::default() }.validate(0.5).is_err());
+    }
+
+    #[test]
+    fn delay_defaults_to_none_and_is_bounded() {
+        assert_eq!(Scenario::default().delay_periods, 0);
+        let s = Scenario::from_toml("delay_periods = 2\n").unwrap();
+        assert_eq!(s.delay_periods, 2);
+        assert!(s.validate(0.5).is_ok());
+        let e = Scenario { delay_periods: MAX_DELAY_PERIODS + 1, ..Scenario::default() }.validate(0.5).unwrap_err();
+        assert!(e.to_string().contains("delay_periods"), "{e}");
+        assert!(Scenario::from_toml("delay_periods = -1\n").is_err());
     }
 
     #[test]

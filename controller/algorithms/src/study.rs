@@ -1,5 +1,7 @@
 //! The offline closed loop: the plant model at 0.1 ms RK4, the sensor model, and a controller
-//! sampled at the scenario's rate with the command held between samples, all on a virtual clock.
+//! sampled at the scenario's rate with the command held between samples (and delayed by the
+//! scenario's `delay_periods`), all on a virtual clock, with the tracking figures ([`Metrics`]):
+//! RMS and max errors, and for a reference of steps the overshoot and settling time of each.
 //! No bus in between, no clock read: the binary measures wall time.
 
 use ehps_plant_model::{Model, Plant, PlantParams, SensorModel, DEFAULT_STEP_S};
@@ -7,13 +9,22 @@ use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
 
 use crate::algorithms::{AnyController, AnyOutput, ControllerConfig};
-use crate::scenario::Scenario;
+use crate::scenario::{ReferenceSpec, Scenario};
 use crate::types::{ControlInput, Internals};
 use crate::ControlError;
 
 /// Start of the "steady" window: the reference starts moving while the piston rests, so every
 /// controller has a start-up transient in the first second (model page, "Scales worth knowing").
 pub const STEADY_FROM_S: f64 = 2.0;
+
+/// How long after a reference step its transient is allowed: [`Metrics::max_abs_error_settled_m`]
+/// counts samples at least this long after the latest step (and after [`STEADY_FROM_S`]).
+pub const SETTLE_WINDOW_S: f64 = 1.0;
+
+/// The band of the settling time: a step has settled once |x_d − x| stays within 1 mm, a
+/// thousand times the sensor's resolution and a fiftieth of the smallest step of the robustness
+/// cases (50 mm), so quantisation and noise cannot keep a settled piston "unsettled".
+pub const SETTLE_BAND_M: f64 = 1.0e-3;
 
 /// One control step of a run.
 #[derive(Debug, Clone, Copy)]
@@ -26,7 +37,7 @@ pub struct StudyRow {
     pub x_m: f64,
     /// x_d − x (true).
     pub e_m: f64,
-    /// Applied command.
+    /// The controller's command of this step (it reaches the plant `delay_periods` later).
     pub u_v: f64,
     /// The controller's output with its internals.
     pub output: AnyOutput,
@@ -49,6 +60,19 @@ pub struct Metrics {
     pub max_abs_u_v: f64,
     /// Control steps.
     pub steps: u64,
+    /// max |x_d − x| for t ≥ 2 s and at least [`SETTLE_WINDOW_S`] after the latest reference step
+    /// (for a reference without steps, the same as `max_abs_error_steady_m`).
+    #[serde(default)]
+    pub max_abs_error_settled_m: f64,
+    /// Worst over the reference's steps of how far x went past the new target in the direction
+    /// of the move, m (0 without steps).
+    #[serde(default)]
+    pub overshoot_m: f64,
+    /// Worst over the reference's steps of the time from the step until |e| stays within
+    /// [`SETTLE_BAND_M`] up to the next step or the end; a step that never settles counts the
+    /// whole time to the next step or the end, s (0 without steps).
+    #[serde(default)]
+    pub settling_time_s: f64,
 }
 
 /// Accumulates the tracking figures step by step (the study's, and the demo's over the bus).
@@ -88,7 +112,106 @@ impl MetricsAccumulator {
             rms_u_v: (self.sum_u2 / n).sqrt(),
             max_abs_u_v: self.max_u,
             steps: self.n,
+            max_abs_error_settled_m: self.max_e_steady,
+            overshoot_m: 0.0,
+            settling_time_s: 0.0,
         }
+    }
+}
+
+/// One step of a reference: at `t_s` the target moves from `from_m` to `to_m`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct StepEvent {
+    t_s: f64,
+    from_m: f64,
+    to_m: f64,
+}
+
+/// The figures of a reference of steps: overshoot and settling time of each step, and the
+/// error once every transient is over. Fed every sample in time order with x_d and the true x;
+/// for a reference without steps it only keeps the max error after [`STEADY_FROM_S`].
+#[derive(Debug, Clone, Default)]
+pub struct StepAccumulator {
+    events: Vec<StepEvent>,
+    /// The step whose segment the last sample fell in (`None` before the first).
+    current: Option<usize>,
+    /// Overshoot of the current step so far.
+    overshoot: f64,
+    /// Time of the last sample of the current step outside the band, if any.
+    last_out_s: Option<f64>,
+    worst_overshoot: f64,
+    worst_settling: f64,
+    max_e_settled: f64,
+    /// Sample period, for where the settled time starts (the sample after the last one out).
+    dt: f64,
+}
+
+impl StepAccumulator {
+    /// The steps of `reference` (a value equal to the one before is no step; steps at t ≤ 0 only
+    /// set the start value) for a run sampled every `dt` s.
+    pub fn new(reference: &ReferenceSpec, dt: f64) -> Self {
+        let mut events = Vec::new();
+        if let ReferenceSpec::Steps { initial_m, steps } = reference {
+            let mut value = *initial_m;
+            for s in steps {
+                if s.t_s > 0.0 && s.value != value {
+                    events.push(StepEvent { t_s: s.t_s, from_m: value, to_m: s.value });
+                }
+                value = s.value;
+            }
+        }
+        Self { events, dt, ..Self::default() }
+    }
+
+    /// Closes the current step's segment at `end_s` (the next step or the end of the run).
+    fn close(&mut self, end_s: f64) {
+        if let Some(i) = self.current {
+            let start = self.events[i].t_s;
+            let settling = match self.last_out_s {
+                // settled at the sample after the last one outside the band; never later than the
+                // segment's end (a step that never settles counts the whole segment)
+                Some(t) => (t + self.dt).min(end_s) - start,
+                None => 0.0,
+            };
+            self.worst_settling = self.worst_settling.max(settling);
+            self.worst_overshoot = self.worst_overshoot.max(self.overshoot);
+        }
+    }
+
+    /// Adds the sample at `t_s` with reference `x_d_m` and true position `x_m`.
+    pub fn add(&mut self, t_s: f64, x_d_m: f64, x_m: f64) {
+        // the same comparison as `ReferenceSpec::at`: a step applies from its time on
+        let segment = self.events.partition_point(|e| e.t_s <= t_s).checked_sub(1);
+        if segment != self.current {
+            if let Some(next) = segment {
+                self.close(self.events[next].t_s);
+            }
+            self.current = segment;
+            self.overshoot = 0.0;
+            self.last_out_s = None;
+        }
+        let e = (x_d_m - x_m).abs();
+        if let Some(i) = self.current {
+            let ev = self.events[i];
+            let past = (x_m - ev.to_m) * (ev.to_m - ev.from_m).signum();
+            self.overshoot = self.overshoot.max(past);
+            if e > SETTLE_BAND_M {
+                self.last_out_s = Some(t_s);
+            }
+        }
+        let since_step = self.current.map_or(f64::INFINITY, |i| t_s - self.events[i].t_s);
+        if t_s >= STEADY_FROM_S - 1e-9 && since_step >= SETTLE_WINDOW_S - 1e-9 {
+            self.max_e_settled = self.max_e_settled.max(e);
+        }
+    }
+
+    /// Writes the step figures into `metrics`, the run having ended at `end_s`.
+    pub fn finish_into(&self, end_s: f64, metrics: &mut Metrics) {
+        let mut last = self.clone();
+        last.close(end_s);
+        metrics.max_abs_error_settled_m = last.max_e_settled;
+        metrics.overshoot_m = last.worst_overshoot;
+        metrics.settling_time_s = last.worst_settling;
     }
 }
 
@@ -136,6 +259,12 @@ pub fn run(
     let mut controller = AnyController::new(algorithm, &setup.controllers, &setup.nominal, scenario.seed)?;
     let f_ext_plant = setup.plant.f_ext_n;
     let mut acc = MetricsAccumulator::default();
+    let mut step_acc = StepAccumulator::new(&scenario.reference, dt);
+    // The commands on their way to the plant, oldest first: `delay_periods` zeros to start with,
+    // so the plant holds 0 V until the first command arrives. Allocated once, before the loop.
+    let delay = scenario.delay_periods as usize;
+    let mut in_flight = std::collections::VecDeque::with_capacity(delay + 1);
+    in_flight.extend(std::iter::repeat_n(0.0, delay));
     let report_every = (steps / 100).max(1);
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -147,15 +276,130 @@ pub fn run(
         let u = output.u_v();
         let e = reference.x_m - truth.x_m;
         acc.add(t, e, u, dt);
+        step_acc.add(t, reference.x_m, truth.x_m);
         on_row(&StudyRow { t_s: t, x_d_m: reference.x_m, x_m: truth.x_m, e_m: e, u_v: u, output });
+        in_flight.push_back(u);
+        let applied = in_flight.pop_front().unwrap_or(u);
         for i in 0..per_period {
             let f_ext = scenario.load.at(t + i as f64 * DEFAULT_STEP_S, f_ext_plant);
-            plant.step(u, f_ext, DEFAULT_STEP_S);
+            plant.step(applied, f_ext, DEFAULT_STEP_S);
         }
         if k % report_every == 0 {
             on_progress(k as f64 / steps as f64);
         }
     }
     on_progress(1.0);
-    Ok(acc.finish())
+    let mut metrics = acc.finish();
+    step_acc.finish_into(steps as f64 * dt, &mut metrics);
+    Ok(metrics)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::scenario::TimedValue;
+
+    const DT: f64 = 0.01;
+
+    fn steps(initial_m: f64, steps: &[(f64, f64)]) -> ReferenceSpec {
+        ReferenceSpec::Steps { initial_m, steps: steps.iter().map(|&(t_s, value)| TimedValue { t_s, value }).collect() }
+    }
+
+    /// Feeds `n` samples of the trajectory `x(k)` against `reference` through both accumulators.
+    fn figures(reference: &ReferenceSpec, n: usize, x: impl Fn(usize) -> f64) -> Metrics {
+        let mut acc = MetricsAccumulator::default();
+        let mut step = StepAccumulator::new(reference, DT);
+        for k in 0..n {
+            let t = k as f64 * DT;
+            let x_d = reference.at(t).x_m;
+            acc.add(t, x_d - x(k), 0.0, DT);
+            step.add(t, x_d, x(k));
+        }
+        let mut m = acc.finish();
+        step.finish_into(n as f64 * DT, &mut m);
+        m
+    }
+
+    #[test]
+    fn overshoot_and_settling_of_hand_built_steps() {
+        // 0.25 → 0.30 at 1 s → 0.20 at 3 s, 5 s in all, samples every 10 ms (k = 100·t)
+        let reference = steps(0.25, &[(1.0, 0.30), (3.0, 0.20)]);
+        let x = |k: usize| match k {
+            0..=99 => 0.25,
+            100..=149 => 0.31,   // 10 mm past the target upward: out of the band until 1.5 s
+            150..=299 => 0.3005, // inside the 1 mm band
+            300..=309 => 0.30,   // lags the step down: e = 0.1 m
+            310..=419 => 0.195,  // 5 mm past the target downward, out of the band until 4.2 s
+            _ => 0.2002,
+        };
+        let m = figures(&reference, 500, x);
+        assert!((m.overshoot_m - 0.010).abs() < 1e-12, "{}", m.overshoot_m);
+        // the first step settles after 0.5 s, the second after 1.2 s: the worst is reported
+        assert!((m.settling_time_s - 1.2).abs() < 1e-9, "{}", m.settling_time_s);
+        // after 2 s the lag at 3.0–3.1 s is the worst; a second after the last step (t ≥ 4 s) the
+        // overshoot's 5 mm until 4.2 s is
+        assert!((m.max_abs_error_steady_m - 0.1).abs() < 1e-12);
+        assert!((m.max_abs_error_settled_m - 0.005).abs() < 1e-12, "{}", m.max_abs_error_settled_m);
+        assert!((m.max_abs_error_m - 0.1).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_step_that_never_settles_counts_until_the_end_and_undershoot_is_no_overshoot() {
+        let reference = steps(0.25, &[(1.0, 0.30)]);
+        // creeps towards the target and stops 2 mm short of it
+        let m = figures(&reference, 400, |k| if k < 100 { 0.25 } else { 0.298 });
+        assert_eq!(m.overshoot_m, 0.0);
+        assert!((m.settling_time_s - 3.0).abs() < 1e-9, "{}", m.settling_time_s);
+        assert!((m.max_abs_error_settled_m - 0.002).abs() < 1e-12);
+    }
+
+    #[test]
+    fn repeated_values_and_steps_at_the_start_are_no_steps() {
+        let reference = steps(0.25, &[(0.0, 0.30), (2.0, 0.30)]);
+        let m = figures(&reference, 400, |_| 0.30);
+        assert_eq!((m.overshoot_m, m.settling_time_s), (0.0, 0.0));
+    }
+
+    #[test]
+    fn without_steps_settled_is_steady() {
+        let reference = ReferenceSpec::default();
+        let m = figures(&reference, 2000, |k| 0.25 + 0.001 * (k as f64 * 0.37).sin());
+        assert!(m.max_abs_error_steady_m > 0.0);
+        assert_eq!(m.max_abs_error_settled_m, m.max_abs_error_steady_m);
+        assert_eq!((m.overshoot_m, m.settling_time_s), (0.0, 0.0));
+    }
+
+    /// The positions of a PID run from rest towards a target 50 mm away, with `delay` periods.
+    fn positions(delay: u32) -> Vec<f64> {
+        let mut setup = StudySetup::paper();
+        setup.scenario.rate_hz = 1000.0;
+        setup.scenario.duration_s = 0.02;
+        setup.scenario.reference = steps(0.30, &[]);
+        setup.scenario.delay_periods = delay;
+        let mut x = Vec::new();
+        run(AlgorithmId::Pid, &setup, |r| x.push(r.x_m), |_| {}).unwrap();
+        x
+    }
+
+    #[test]
+    fn a_delayed_command_reaches_the_plant_that_many_periods_later() {
+        // the plant under 0 V (it creeps by 1e-10 m a period through the leakage)
+        let mut idle = Plant::new(Model::new(PlantParams::default()).unwrap());
+        let held: Vec<f64> = (0..6)
+            .map(|_| {
+                let x = idle.state().x_m;
+                (0..10).for_each(|_| {
+                    idle.step(0.0, 0.0, DEFAULT_STEP_S);
+                });
+                x
+            })
+            .collect();
+        let now = positions(0);
+        assert_eq!(now.len(), 20);
+        assert_ne!(now[1], held[1], "without delay the first command moves the piston at once");
+        let late = positions(3);
+        // the plant holds 0 V until step 3's sample has been taken, then step 0's command arrives
+        assert_eq!(late[..=3], held[..=3]);
+        assert!((late[4] - held[4]).abs() > 1e-8, "{} vs {}", late[4], held[4]);
+    }
 }

@@ -37,9 +37,16 @@ impl ControlInput {
     }
 }
 
+/// An algorithm's command clamped at ±`u_max_v`, with a NaN left a NaN. The pump driver's own
+/// `saturate` turns NaN into 0, which is right at the pump, but an algorithm's NaN must reach the
+/// safety supervisor as one: it trips (`algorithm_fault`) instead of sending 0 V with Enable = 1.
+pub(crate) fn clamp_command(u_v: f64, u_max_v: f64) -> f64 {
+    u_v.clamp(-u_max_v, u_max_v)
+}
+
 /// The common view of an algorithm's output.
 pub trait Internals {
-    /// The command, saturated at ±u_max.
+    /// The command, saturated at ±u_max (NaN if the algorithm produced one).
     fn u_v(&self) -> f64;
     /// Tracking error x_d − x.
     fn error_m(&self) -> f64;

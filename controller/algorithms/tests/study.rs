@@ -148,10 +148,11 @@ fn an_unknown_load_step_is_rejected_by_the_load_estimate() {
         )
         .unwrap();
         assert!(late < 1.0 * MM, "{a:?}: {late} m three seconds after a 1 kN step");
-        // without the estimate (the paper's design) the same load leaves millimetres
+        // without the estimates (the paper's design: no load estimate, no observer) the same
+        // load leaves millimetres
         let mut paper = s.clone();
         paper.controllers.bsmc.gains.gamma_load = 0.0;
-        paper.controllers.proposed.backstepping.gains.gamma_load = 0.0;
+        paper.controllers.proposed.backstepping = ehps_algorithms::backstepping::BacksteppingConfig::paper();
         let mut late_paper = 0.0f64;
         run(
             a,

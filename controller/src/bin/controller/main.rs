@@ -1,11 +1,15 @@
 //! `controller`: the paper's controllers as a program. `simulate` runs the offline closed-loop
 //! study against the plant model (no bus) and writes metrics, per-step CSVs and the paper's
-//! Figs. 4 and 5; `run` puts the controller on a CAN bus; `replay` feeds a candump log through
-//! the decoder; `command` sends the operator's `RigCommand` (arm, disarm, reset).
+//! Figs. 4 and 5; `sweep` runs the robustness sweep (named cases and Monte Carlo, in parallel,
+//! shardable) and `sweep-merge` joins its shards; `run` puts the controller on a CAN bus;
+//! `replay` feeds a candump log through the decoder; `command` sends the operator's
+//! `RigCommand` (arm, disarm, reset).
 
 mod bus;
 mod command;
 mod simulate;
+mod sweep;
+mod sweep_files;
 
 use std::process::ExitCode;
 
@@ -21,10 +25,17 @@ struct Cli {
     command: Command,
 }
 
+// `Command::Command` is the `command` subcommand, named as the user types it
+#[allow(clippy::enum_variant_names)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Offline closed-loop study against the plant model: metrics.json, <algorithm>.csv, figures.
     Simulate(simulate::SimulateArgs),
+    /// Robustness sweep: named cases and Monte Carlo draws, every algorithm, in parallel; rows,
+    /// summary, box plots, worst runs.
+    Sweep(sweep::SweepArgs),
+    /// Join the folders of a sharded sweep (`sweep --shard K/N`) into the whole sweep's files.
+    SweepMerge(sweep::MergeArgs),
     /// Run on a CAN bus: one control step per Sensors frame, PumpCommand in the same period.
     Run(bus::RunArgs),
     /// Feed a candump log through the E2E checker and decoder; counts frames by class.
@@ -38,6 +49,8 @@ fn main() -> ExitCode {
     cli.common.init_logging();
     let result = match &cli.command {
         Command::Simulate(args) => simulate::run(&cli.common, args),
+        Command::Sweep(args) => sweep::run(&cli.common, args),
+        Command::SweepMerge(args) => sweep::merge_shards(args),
         Command::Run(args) => bus::run(args),
         Command::Replay(args) => bus::replay(args),
         Command::Command(args) => command::run(args),

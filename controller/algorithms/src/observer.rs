@@ -1,0 +1,182 @@
+//! An extended-state observer of the cylinder's mechanics: from the measured position and the
+//! measured load force x3 = p1·A1 − p2·A2 it estimates position, velocity and the lumped force
+//! the nominal mechanics do not explain (an unknown load, friction other than the data sheet's,
+//! a different mass's share of the acceleration). Not in the paper; see the README's "Control that
+//! holds off the nominal case".
+//!
+//! Why: the paper's f2 = −(b1·v + b2·tanh(v/v_s) + F_ext)/m takes the mechanics as known. Where
+//! they are not, the backstepping's virtual force x3d is wrong by exactly the unexplained force,
+//! and nothing but the slow sliding-surface gains removes it: doubled Coulomb friction cost the
+//! paper's design 6 mm at every reversal, an unknown 2 kN load at start-up 70 mm. The hydraulic
+//! side has its RBF approximator; this is the mechanical side's counterpart, and it needs no
+//! model beyond the nominal mass and friction the controller already holds.
+//!
+//! The model the observer runs, with d the unexplained force:
+//!
+//! ```text
+//! ẋ = v
+//! m·v̇ = x3 − b1·v − b2·tanh(v/v_s) − F_ext,assumed − d
+//! ḋ = 0   (d is estimated, not modelled)
+//! ```
+//!
+//! corrected by the position error ε = x − x̂ with gains that put all three observer poles at
+//! −ω (l1 = 3ω, l2 = 3ω², l3 = ω³, as Gao's bandwidth parameterisation of ADRC does), integrated
+//! by explicit Euler in sub-steps of at most `max_step_s`, the innovation ε taken at the sample
+//! and held over the period with the measurements. The sub-steps are for the friction term, not for ω: near v = 0 the nominal Coulomb
+//! term b2·tanh(v/v_s)/m has a slope of b2/(v_s·m) ≈ 5000 1/s, and one Euler step of 1 ms across
+//! it would flip v̂'s sign each period (0.1 ms keeps that step's gain at 0.5). What it does not do: estimate the mass (a heavier load shows
+//! up in d as m_true·a − m_nominal·a, which is what the controller needs anyway), or see through
+//! a saturated pump (it estimates what is, not what could be commanded).
+
+use serde::{Deserialize, Serialize};
+
+use crate::backstepping::Mechanics;
+
+/// Settings of the observer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ObserverConfig {
+    /// ω, the observer's bandwidth (all three poles at −ω), rad/s; 0 turns the observer off.
+    pub bandwidth_rad_s: f64,
+    /// Largest |d̂|, N (a bound against a runaway on nonsense input; far above a real load).
+    pub limit_n: f64,
+    /// Longest Euler sub-step, s.
+    pub max_step_s: f64,
+    /// The nominal Coulomb friction b2·tanh(v/v_s) in the observer's model (and in f2); false
+    /// leaves it to d̂.
+    pub coulomb_in_model: bool,
+}
+
+impl Default for ObserverConfig {
+    fn default() -> Self {
+        Self { bandwidth_rad_s: 400.0, limit_n: 2.0e4, max_step_s: 1.0e-4, coulomb_in_model: true }
+    }
+}
+
+impl ObserverConfig {
+    /// The paper's design: no observer.
+    pub fn off() -> Self {
+        Self { bandwidth_rad_s: 0.0, ..Self::default() }
+    }
+
+    /// Whether the observer runs.
+    pub fn enabled(&self) -> bool {
+        self.bandwidth_rad_s > 0.0
+    }
+}
+
+/// What the observer estimates at a step.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ObserverEstimate {
+    /// x̂, m.
+    pub x_m: f64,
+    /// v̂, m/s.
+    pub v_m_s: f64,
+    /// d̂, the force the nominal mechanics do not explain, N (positive opposes extension, as
+    /// F_ext does).
+    pub d_n: f64,
+}
+
+/// The extended-state observer.
+#[derive(Debug, Clone)]
+pub struct DisturbanceObserver {
+    config: ObserverConfig,
+    state: Option<ObserverEstimate>,
+}
+
+impl DisturbanceObserver {
+    /// An observer that starts at the first measurement it sees (at rest, d̂ = 0).
+    pub fn new(config: ObserverConfig) -> Self {
+        Self { config, state: None }
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &ObserverConfig {
+        &self.config
+    }
+
+    /// Forgets everything (the next step starts afresh).
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    /// One step of `dt_s` with the measured position `x_m` and load force `x3_n`.
+    pub fn step(&mut self, x_m: f64, x3_n: f64, mechanics: &Mechanics, dt_s: f64) -> ObserverEstimate {
+        let Some(s) = self.state else {
+            let first = ObserverEstimate { x_m, v_m_s: 0.0, d_n: 0.0 };
+            self.state = Some(first);
+            return first;
+        };
+        if !(x_m.is_finite() && x3_n.is_finite() && dt_s > 0.0) {
+            return s; // nothing to learn from; hold
+        }
+        let w = self.config.bandwidth_rad_s;
+        let (l1, l2, l3) = (3.0 * w, 3.0 * w * w, w * w * w);
+        let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
+        let h = dt_s / n;
+        // the innovation at the sample instant, held over the period as the measurement is: only
+        // the model's own motion is sub-stepped (the held position against an x̂ that moves on
+        // within the period would read as a lag: 0.4 mm at 0.09 m/s, measured)
+        let eps = x_m - s.x_m;
+        let mut e = s;
+        for _ in 0..n as usize {
+            // m·v̇ from the nominal mechanics with the estimate of what they miss: f2 is force / m
+            let a = mechanics.f2(e.v_m_s) + (x3_n - e.d_n) / mechanics.m_kg;
+            e = ObserverEstimate {
+                x_m: e.x_m + h * (e.v_m_s + l1 * eps),
+                v_m_s: e.v_m_s + h * (a + l2 * eps),
+                // a position ahead of the prediction: less force opposes the motion than assumed
+                d_n: (e.d_n - h * mechanics.m_kg * l3 * eps).clamp(-self.config.limit_n, self.config.limit_n),
+            };
+        }
+        self.state = Some(e);
+        e
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ehps_plant_model::PlantParams;
+
+    fn mechanics() -> Mechanics {
+        Mechanics::nominal(&PlantParams::default())
+    }
+
+    /// A point mass under the nominal friction, a known force and an unknown constant load,
+    /// integrated finely; the observer sees its position every millisecond.
+    #[test]
+    fn an_unknown_load_is_found_within_a_few_time_constants() {
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let (mut x, mut v) = (0.25, 0.0);
+        let load = 1500.0;
+        let mut last = ObserverEstimate::default();
+        for k in 0..300 {
+            let t = k as f64 * 1e-3;
+            let x3 = 800.0 * (3.0 * t).sin() + load; // the cylinder holds most of the load
+            last = obs.step(x, x3, &m, 1e-3);
+            for _ in 0..10 {
+                let a = m.f2(v) + (x3 - load) / m.m_kg;
+                v += 1e-4 * a;
+                x += 1e-4 * v;
+            }
+        }
+        assert!((last.d_n - load).abs() < 0.02 * load, "d̂ = {} N for a load of {load} N", last.d_n);
+        // Euler at 1 ms against the plant's 0.1 ms: the estimate lags the true speed by a little
+        assert!((last.v_m_s - v).abs() < 0.01 * v.abs() + 1e-3, "v̂ = {} for v = {v}", last.v_m_s);
+    }
+
+    #[test]
+    fn a_nominal_plant_leaves_the_estimate_near_zero_and_bad_input_is_held() {
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        for _ in 0..100 {
+            obs.step(0.3, 0.0, &m, 1e-3);
+        }
+        let held = obs.step(0.3, 0.0, &m, 1e-3);
+        assert!(held.d_n.abs() < 1.0 && held.v_m_s.abs() < 1e-6, "{held:?}");
+        assert_eq!(obs.step(f64::NAN, 0.0, &m, 1e-3), held);
+        assert!(!ObserverConfig::off().enabled() && ObserverConfig::default().enabled());
+    }
+}

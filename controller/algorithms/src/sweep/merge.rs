@@ -1,0 +1,172 @@
+//! Joining shards: each shard's manifest (`sweep.json`) says which sweep and which slice it ran;
+//! the merge checks the shards are of one sweep, each slice once and none missing, and gives the
+//! rows of the whole sweep in order, as the unsharded sweep would have written them.
+//!
+//! What it does not do: read the shards' folders (the caller hands in their manifests and rows).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+use super::plan::{Shard, SweepIdentity};
+use super::summary::ShardTiming;
+use super::{sweep_error, RunRow};
+use crate::ControlError;
+
+/// What a sweep's output folder says about itself (`sweep.json`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// The sweep it belongs to.
+    pub identity: SweepIdentity,
+    /// Its slice (1/1 for a whole or merged sweep).
+    pub shard: Shard,
+    /// Its share of the work, or for a merged folder every shard's.
+    pub timing: Vec<ShardTiming>,
+    /// The index of each algorithm's worst run in these rows ([`super::summary::worst_runs`]),
+    /// whose trajectory the folder holds.
+    pub worst: BTreeMap<String, u64>,
+}
+
+/// One shard as read back.
+#[derive(Debug, Clone)]
+pub struct ShardRows {
+    /// Where it came from, for messages (its folder).
+    pub source: String,
+    /// Its `sweep.json`.
+    pub manifest: Manifest,
+    /// Its `runs.json`.
+    pub rows: Vec<RunRow>,
+}
+
+/// Lists numbers compactly for a message: `1, 3, 5 … (250 in all)`.
+fn some(indices: &[u64]) -> String {
+    let shown: Vec<String> = indices.iter().take(5).map(u64::to_string).collect();
+    if indices.len() > 5 {
+        format!("{} … ({} in all)", shown.join(", "), indices.len())
+    } else {
+        shown.join(", ")
+    }
+}
+
+/// The rows of all `shards` by index, after checking they are one sweep's (same identity, same
+/// shard count), each shard given once, every run present exactly once.
+pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), ControlError> {
+    let first = shards.first().ok_or_else(|| sweep_error("sweep-merge: no shard folder given"))?;
+    let identity = &first.manifest.identity;
+    let n = first.manifest.shard.n;
+    let mut seen_shards: BTreeMap<u64, &str> = BTreeMap::new();
+    for s in shards {
+        if s.manifest.identity != *identity {
+            let (a, b) = (identity, &s.manifest.identity);
+            let what = if a.fingerprint != b.fingerprint {
+                "the spec, the files it names or the gains differ".to_string()
+            } else {
+                format!(
+                    "seed {} vs {}, draws {} vs {}, algorithms {:?} vs {:?}, cases {:?} vs {:?}, duration {:?} vs {:?}",
+                    a.seed,
+                    b.seed,
+                    a.monte_carlo_runs,
+                    b.monte_carlo_runs,
+                    a.algorithms,
+                    b.algorithms,
+                    a.cases,
+                    b.cases,
+                    a.duration_s,
+                    b.duration_s
+                )
+            };
+            return Err(sweep_error(format!(
+                "sweep-merge: {} and {} are not shards of the same sweep ({what})",
+                first.source, s.source
+            )));
+        }
+        if s.manifest.shard.n != n {
+            return Err(sweep_error(format!(
+                "sweep-merge: {} is shard {} but {} is shard {}: all shards must split the sweep the same way",
+                s.source, s.manifest.shard, first.source, first.manifest.shard
+            )));
+        }
+        if let Some(other) = seen_shards.insert(s.manifest.shard.k, &s.source) {
+            return Err(sweep_error(format!(
+                "sweep-merge: shard {} is given twice ({other} and {})",
+                s.manifest.shard, s.source
+            )));
+        }
+    }
+    let missing_shards: Vec<u64> = (1..=n).filter(|k| !seen_shards.contains_key(k)).collect();
+    let mut by_index: BTreeMap<u64, RunRow> = BTreeMap::new();
+    for s in shards {
+        for r in &s.rows {
+            if r.index >= identity.total_runs {
+                return Err(sweep_error(format!(
+                    "sweep-merge: {} has run {}, beyond the sweep's {} runs",
+                    s.source, r.index, identity.total_runs
+                )));
+            }
+            if by_index.insert(r.index, r.clone()).is_some() {
+                return Err(sweep_error(format!("sweep-merge: run {} appears twice (again in {})", r.index, s.source)));
+            }
+        }
+    }
+    let missing: Vec<u64> = (0..identity.total_runs).filter(|i| !by_index.contains_key(i)).collect();
+    if !missing.is_empty() {
+        let hint = if missing_shards.is_empty() {
+            "a shard's runs.json is incomplete".to_string()
+        } else {
+            format!("shard(s) {} of {n} not given", some(&missing_shards))
+        };
+        return Err(sweep_error(format!("sweep-merge: runs {} are missing: {hint}", some(&missing))));
+    }
+    Ok((identity.clone(), by_index.into_values().collect()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sweep::plan::tests::plan;
+    use crate::sweep::{CaseKind, SweepOptions};
+
+    fn shard(k: u64, n: u64, identity: &SweepIdentity, indices: &[u64]) -> ShardRows {
+        let rows = indices
+            .iter()
+            .map(|&index| RunRow {
+                index,
+                case: "c".into(),
+                kind: CaseKind::Tracking,
+                draw: None,
+                algorithm: "pid".into(),
+                seed: 1,
+                params: BTreeMap::new(),
+                metrics: None,
+                error: Some("x".into()),
+                wall_time_s: 0.0,
+            })
+            .collect();
+        let manifest =
+            Manifest { identity: identity.clone(), shard: Shard { k, n }, timing: vec![], worst: BTreeMap::new() };
+        ShardRows { source: format!("shard{k}"), manifest, rows }
+    }
+
+    #[test]
+    fn merges_complete_shards_and_refuses_duplicates_gaps_and_strangers() {
+        let p = plan(&SweepOptions::default()).unwrap();
+        let id = &p.identity;
+        let runs = |k| p.shard_runs(Shard { k, n: 2 });
+        let (a, b) = (shard(1, 2, id, &runs(1)), shard(2, 2, id, &runs(2)));
+        let (_, rows) = merge(&[b.clone(), a.clone()]).unwrap();
+        assert_eq!(rows.iter().map(|r| r.index).collect::<Vec<_>>(), (0..p.total_runs()).collect::<Vec<_>>());
+        let e = merge(std::slice::from_ref(&a)).unwrap_err().to_string();
+        assert!(e.contains("missing") && e.contains("shard(s) 2 of 2"), "{e}");
+        let e = merge(&[a.clone(), a.clone(), b.clone()]).unwrap_err().to_string();
+        assert!(e.contains("given twice"), "{e}");
+        let mut other = a.clone();
+        other.manifest.identity.seed = 99;
+        assert!(merge(&[other, b.clone()]).unwrap_err().to_string().contains("not shards of the same sweep"));
+        let three = shard(3, 3, id, &[]);
+        assert!(merge(&[a.clone(), three]).unwrap_err().to_string().contains("the same way"));
+        let mut dup = b.clone();
+        dup.rows.push(a.rows[0].clone());
+        assert!(merge(&[a, dup]).unwrap_err().to_string().contains("appears twice"));
+        assert!(merge(&[]).is_err());
+    }
+}

@@ -1,0 +1,77 @@
+//! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
+//! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
+//! once settled (and, on the steps, in overshoot and settling time), and its settled error within
+//! 1 mm, except on the five cases the README's "Holding off the nominal case" names, which are held
+//! at what they measure now (with 25 % room for the seeds' and the platforms' spread).
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+
+use ehps_algorithms::study::{run, Metrics};
+use ehps_algorithms::sweep::{CaseKind, SweepOptions, SweepPlan};
+use ehps_protocol::AlgorithmId;
+
+const MM: f64 = 1e-3;
+
+/// Settled error of the cases the README names as not yet within 1 mm: (case, measured, mm).
+/// The load steps: physics (the pump's force rate bounds the deviation at 1.6–2.6 mm at 1 kHz).
+const NOT_YET_WITHIN_1_MM: [(&str, f64); 5] =
+    [("load-step+2kN", 3.53), ("load-step-2kN", 3.05), ("coulomb-x2", 1.14), ("noise-x10", 1.86), ("delay-2", 5.50)];
+
+fn scenarios() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios")
+}
+
+#[test]
+fn every_named_case_holds_its_bound() {
+    let dir = scenarios();
+    let spec = std::fs::read_to_string(dir.join("robustness.toml")).unwrap();
+    let options = SweepOptions {
+        cases: true,
+        algorithms: vec![AlgorithmId::Pid, AlgorithmId::Proposed],
+        ..SweepOptions::default()
+    };
+    let mut load = |p: &Path| std::fs::read_to_string(dir.join(p)).map_err(|e| e.to_string());
+    let plan = SweepPlan::new(&spec, &options, &mut load).unwrap();
+    assert!(plan.cases.len() >= 16, "the issue's cases: {}", plan.cases.len());
+    let mut failures = Vec::new();
+    for case in &plan.cases {
+        let m = |a| -> Metrics { run(a, &case.setup, |_| {}, |_| {}).unwrap() };
+        let (pid, proposed) = (m(AlgorithmId::Pid), m(AlgorithmId::Proposed));
+        let name = case.name.as_str();
+        let mut check = |ok: bool, what: String| {
+            if !ok {
+                failures.push(format!("{name}: {what}"));
+            }
+        };
+        let mm = |v: f64| v / MM;
+        check(
+            proposed.max_abs_error_m <= pid.max_abs_error_m,
+            format!("max|e| {:.2} mm > PID's {:.2}", mm(proposed.max_abs_error_m), mm(pid.max_abs_error_m)),
+        );
+        check(
+            proposed.max_abs_error_settled_m <= pid.max_abs_error_settled_m,
+            format!(
+                "settled {:.2} mm > PID's {:.2}",
+                mm(proposed.max_abs_error_settled_m),
+                mm(pid.max_abs_error_settled_m)
+            ),
+        );
+        if case.kind == CaseKind::Step {
+            check(
+                proposed.overshoot_m <= pid.overshoot_m,
+                format!("overshoot {:.2} mm > PID's {:.2}", mm(proposed.overshoot_m), mm(pid.overshoot_m)),
+            );
+            check(
+                proposed.settling_time_s <= pid.settling_time_s,
+                format!("settling {:.3} s > PID's {:.3}", proposed.settling_time_s, pid.settling_time_s),
+            );
+        }
+        let bound_mm = NOT_YET_WITHIN_1_MM.iter().find(|c| c.0 == name).map_or(1.0, |c| 1.25 * c.1);
+        check(
+            proposed.max_abs_error_settled_m <= bound_mm * MM,
+            format!("settled {:.2} mm > {bound_mm:.2} mm", mm(proposed.max_abs_error_settled_m)),
+        );
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}

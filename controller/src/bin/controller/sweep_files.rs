@@ -1,0 +1,206 @@
+//! The files of `controller sweep` and `controller sweep-merge`: what one output folder holds and
+//! how a merge reads shards back.
+//!
+//! A folder holds `runs.csv` and `runs.json` (one row per run), `summary.json` and `summary.md`,
+//! `sweep.json` (which sweep and slice, the timing, which run is each algorithm's worst: what a
+//! merge needs), `worst_<algorithm>.csv` (that run's t, x_d, x, e, u at every control step), the
+//! box plots `box_<figure>.{png,svg}` and `worst.{png,svg}`.
+
+use std::collections::BTreeSet;
+use std::fmt::Write as _;
+use std::path::Path;
+
+use anyhow::Context;
+use ehps_algorithms::sweep::merge::{Manifest, ShardRows};
+use ehps_algorithms::sweep::summary::{SweepTiming, METRIC_COLUMNS, TRACKING_METRICS};
+use ehps_algorithms::sweep::{RunRow, Summary, MONTE_CARLO};
+use ehps_cli::{read_input, usage};
+use ehps_control::sweep_figures::{box_plot, worst_figure, BoxData, Trajectory, TrajectoryPoint};
+
+/// Header of a trajectory CSV.
+const TRAJECTORY_HEADER: &str = "t,x_d,x,e,u";
+
+/// A CSV cell: quoted when it holds a comma, a quote or a line break.
+fn cell(text: &str) -> String {
+    if text.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", text.replace('"', "\"\""))
+    } else {
+        text.to_string()
+    }
+}
+
+/// `runs.csv`: index, case, kind, draw, algorithm, seed, every drawn or overridden parameter
+/// (the union over the rows, sorted; empty where a row has none), every figure, wall time, error.
+pub fn runs_csv(rows: &[RunRow]) -> String {
+    let params: BTreeSet<&str> = rows.iter().flat_map(|r| r.params.keys().map(String::as_str)).collect();
+    let mut out = String::from("index,case,kind,draw,algorithm,seed");
+    for p in &params {
+        let _ = write!(out, ",{}", cell(p));
+    }
+    for (name, _) in METRIC_COLUMNS {
+        let _ = write!(out, ",{name}");
+    }
+    out.push_str(",wall_time_s,error\n");
+    for r in rows {
+        let draw = r.draw.map(|d| d.to_string()).unwrap_or_default();
+        let _ = write!(out, "{},{},{},{draw},{},{}", r.index, cell(&r.case), r.kind.name(), r.algorithm, r.seed);
+        for p in &params {
+            match r.params.get(*p) {
+                Some(v) => {
+                    let _ = write!(out, ",{v}");
+                }
+                None => out.push(','),
+            }
+        }
+        for (_, get) in METRIC_COLUMNS {
+            match &r.metrics {
+                Some(m) => {
+                    let _ = write!(out, ",{}", get(m));
+                }
+                None => out.push(','),
+            }
+        }
+        let _ = writeln!(out, ",{},{}", r.wall_time_s, cell(r.error.as_deref().unwrap_or("")));
+    }
+    out
+}
+
+fn trajectory_csv(points: &[TrajectoryPoint]) -> String {
+    let mut out = format!("{TRAJECTORY_HEADER}\n");
+    for p in points {
+        let _ = writeln!(out, "{},{},{},{},{}", p.t_s, p.x_d_m, p.x_m, p.e_m, p.u_v);
+    }
+    out
+}
+
+/// Parses a `worst_<algorithm>.csv` back.
+pub fn parse_trajectory(path: &Path) -> anyhow::Result<Vec<TrajectoryPoint>> {
+    let text = read_input(path, "trajectory")?;
+    let mut lines = text.lines();
+    if lines.next() != Some(TRAJECTORY_HEADER) {
+        return Err(usage(format!("{}: expected the header `{TRAJECTORY_HEADER}`", path.display())));
+    }
+    lines
+        .enumerate()
+        .map(|(i, line)| {
+            let v: Vec<f64> = line
+                .split(',')
+                .map(str::parse)
+                .collect::<Result<_, _>>()
+                .map_err(|_| usage(format!("{} line {}: expected five numbers", path.display(), i + 2)))?;
+            match v[..] {
+                [t_s, x_d_m, x_m, e_m, u_v] => Ok(TrajectoryPoint { t_s, x_d_m, x_m, e_m, u_v }),
+                _ => Err(usage(format!("{} line {}: expected five numbers", path.display(), i + 2))),
+            }
+        })
+        .collect()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> anyhow::Result<()> {
+    let path = dir.join(name);
+    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn json<T: serde::Serialize>(value: &T) -> anyhow::Result<String> {
+    Ok(serde_json::to_string_pretty(value).context("serialising")? + "\n")
+}
+
+/// A label for a worst run's figure.
+fn label(rows: &[RunRow], index: u64) -> String {
+    match rows.iter().find(|r| r.index == index) {
+        Some(r) => {
+            let which = match r.draw {
+                Some(d) => format!("{MONTE_CARLO} draw {d}"),
+                None => format!("case {}", r.case),
+            };
+            let settled = r.metrics.map_or(f64::NAN, |m| m.max_abs_error_settled_m * 1e3);
+            format!("run {index}, {which}, max|e| settled {settled:.3} mm")
+        }
+        None => format!("run {index}"),
+    }
+}
+
+/// Writes everything a folder holds; returns the summary. `worst` is each algorithm's worst run
+/// as (algorithm, index, trajectory), in the order of the manifest's `worst`.
+pub fn write_outputs(
+    dir: &Path,
+    manifest: &Manifest,
+    rows: &[RunRow],
+    worst: &[(String, u64, Vec<TrajectoryPoint>)],
+) -> anyhow::Result<Summary> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    write(dir, "runs.json", &json(&rows)?)?;
+    write(dir, "runs.csv", &runs_csv(rows))?;
+    write(dir, "sweep.json", &json(manifest)?)?;
+    let summary = Summary::new(rows, SweepTiming::of(manifest.timing.clone()));
+    write(dir, "summary.json", &json(&summary)?)?;
+    write(dir, "summary.md", &summary.to_markdown())?;
+    let mut algorithms: Vec<&str> = Vec::new();
+    for r in rows {
+        if !algorithms.contains(&r.algorithm.as_str()) {
+            algorithms.push(&r.algorithm);
+        }
+    }
+    let mut trajectories = Vec::new();
+    for (algorithm, index, points) in worst {
+        write(dir, &format!("worst_{algorithm}.csv"), &trajectory_csv(points))?;
+        trajectories.push(Trajectory {
+            algorithm: algorithm.clone(),
+            label: label(rows, *index),
+            points: points.clone(),
+        });
+    }
+    // in the sweep's order of algorithms, as the box plots
+    trajectories.sort_by_key(|t| algorithms.iter().position(|a| *a == t.algorithm));
+    // the box plots: the Monte Carlo draws if the sweep has any, else the named cases
+    let mc = rows.iter().any(|r| r.draw.is_some());
+    let over = if mc {
+        format!("{} Monte Carlo draws", rows.iter().filter_map(|r| r.draw).collect::<BTreeSet<_>>().len())
+    } else {
+        "the named cases".to_string()
+    };
+    if !rows.is_empty() {
+        for m in &TRACKING_METRICS {
+            let data: Vec<BoxData> = algorithms
+                .iter()
+                .map(|a| BoxData {
+                    name: a.to_string(),
+                    values: rows
+                        .iter()
+                        .filter(|r| r.algorithm == *a && (!mc || r.draw.is_some()))
+                        .filter_map(|r| r.metrics.as_ref().map(|x| (m.get)(x) * m.scale))
+                        .collect(),
+                })
+                .collect();
+            let stem = format!("box_{}", m.name.trim_end_matches("_m").trim_end_matches("_v"));
+            box_plot(dir, &stem, &format!("{} over {over}", m.label), m.label, &data)?;
+        }
+    }
+    if !trajectories.is_empty() {
+        worst_figure(dir, &trajectories)?;
+    }
+    Ok(summary)
+}
+
+/// Reads a shard's folder back for a merge; a folder that is not a sweep's is a usage error.
+pub fn read_shard(dir: &Path) -> anyhow::Result<ShardRows> {
+    let source = dir.display().to_string();
+    let manifest_text = read_input(&dir.join("sweep.json"), "sweep manifest (is it a sweep's --out folder?)")?;
+    let manifest: Manifest =
+        serde_json::from_str(&manifest_text).map_err(|e| usage(format!("{source}/sweep.json: {e}")))?;
+    let rows_text = read_input(&dir.join("runs.json"), "sweep rows")?;
+    let rows: Vec<RunRow> = serde_json::from_str(&rows_text).map_err(|e| usage(format!("{source}/runs.json: {e}")))?;
+    Ok(ShardRows { source, manifest, rows })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cells_with_commas_or_quotes_are_quoted() {
+        assert_eq!(cell("plain"), "plain");
+        assert_eq!(cell("a, b"), "\"a, b\"");
+        assert_eq!(cell("say \"x\""), "\"say \"\"x\"\"\"");
+    }
+}
