@@ -163,6 +163,12 @@ fn every_key_keeps_its_wire_shape() {
     }
     let on_disk: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap_or_default()).unwrap_or_default();
+    // compared as the file holds them: written, then read back by the same parser as the file.
+    // serde_json's `float_roundtrip` (on whenever a crate of the build asks for it) reads
+    // "4000025.000000001" as a different double than its default reader does; through text,
+    // both sides meet the same reader
+    let generated: serde_json::Value =
+        serde_json::from_str(&serde_json::to_string_pretty(&generated).unwrap()).unwrap();
     let (want, got) = (on_disk.as_array().cloned().unwrap_or_default(), generated.as_array().cloned().unwrap());
     for (i, (w, g)) in want.iter().zip(&got).enumerate() {
         assert_eq!(g, w, "sample {i} differs from {}", path.display());
