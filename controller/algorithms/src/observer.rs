@@ -118,6 +118,11 @@ impl DisturbanceObserver {
         // the model's own motion is sub-stepped (the held position against an x̂ that moves on
         // within the period would read as a lag: 0.4 mm at 0.09 m/s, measured)
         let eps = x_m - s.x_m;
+        // A long period (a stalled bus loop measures dt, and a stall of a few ms is seen) would
+        // make the correction one Euler step of ω·dt ≫ 1, which diverges: the correction's step
+        // is held at ω·dt ≤ 0.5 (1 at 1 kHz and the default ω: no change there).
+        let c = (0.5 / (w * dt_s)).min(1.0);
+        let (l1, l2, l3) = (c * l1, c * l2, c * l3);
         let mut e = s;
         for _ in 0..n as usize {
             // m·v̇ from the nominal mechanics with the estimate of what they miss: f2 is force / m
@@ -165,6 +170,19 @@ mod tests {
         assert!((last.d_n - load).abs() < 0.02 * load, "d̂ = {} N for a load of {load} N", last.d_n);
         // Euler at 1 ms against the plant's 0.1 ms: the estimate lags the true speed by a little
         assert!((last.v_m_s - v).abs() < 0.01 * v.abs() + 1e-3, "v̂ = {} for v = {v}", last.v_m_s);
+    }
+
+    #[test]
+    fn a_long_period_does_not_make_it_diverge() {
+        // a 20 ms stall in a bus loop: ω·dt = 8, one plain Euler step of which flies off
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        obs.step(0.25, 0.0, &m, 1e-3);
+        let mut last = ObserverEstimate::default();
+        for k in 0..50 {
+            last = obs.step(0.25 + 1e-3 * f64::from(k % 2), 0.0, &m, 20e-3);
+        }
+        assert!(last.x_m.is_finite() && (last.x_m - 0.25).abs() < 0.01 && last.d_n.abs() < 2.0e3, "{last:?}");
     }
 
     #[test]
