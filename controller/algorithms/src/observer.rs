@@ -118,13 +118,14 @@ impl DisturbanceObserver {
         // the model's own motion is sub-stepped (the held position against an x̂ that moves on
         // within the period would read as a lag: 0.4 mm at 0.09 m/s, measured)
         let eps = x_m - s.x_m;
-        // A long period (a stalled bus loop measures dt, and a stall of a few ms is seen) would
-        // make the correction one Euler step of ω·dt ≫ 1, which diverges: the correction's step
-        // is held at ω·dt ≤ 0.5 (1 at 1 kHz and the default ω: no change there).
-        let c = (0.5 / (w * dt_s)).min(1.0);
-        let (l1, l2, l3) = (c * l1, c * l2, c * l3);
+        // A long period (a stalled bus loop measures dt, and stalls of several ms are seen)
+        // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.5
+        // (0.4 at 1 kHz and the default ω: not there) the innovation is taken again each
+        // sub-step, a lag of a few tenths of a millimetre instead of a runaway.
+        let hold = w * dt_s <= 0.5;
         let mut e = s;
         for _ in 0..n as usize {
+            let eps = if hold { eps } else { x_m - e.x_m };
             // m·v̇ from the nominal mechanics with the estimate of what they miss: f2 is force / m
             let a = mechanics.f2(e.v_m_s) + (x3_n - e.d_n) / mechanics.m_kg;
             e = ObserverEstimate {
