@@ -226,7 +226,12 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     armed = min(t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1)
     window = [t for t in sensors if armed <= t < commands[-1]]
     unanswered = [a for a, b in zip(window, window[1:]) if not any(a < c <= b for c in commands)]
-    assert len(window) > 250 and not unanswered, (len(window), unanswered[:5])
+    # a VM stall can hand the controller two Sensors frames at once; it answers both, after the
+    # second, which reads here as one unanswered (1 of 294 seen with a benchmark on the host's
+    # other CPU): at most 1 %, and as many commands as Sensors frames over the window
+    answered = [c for c in commands if window[0] < c <= commands[-1]]
+    assert len(window) > 250 and len(unanswered) <= len(window) // 100, (len(window), unanswered[:5])
+    assert len(answered) >= len(window) - 1, (len(answered), len(window))
 
 
 def kill_trials():
