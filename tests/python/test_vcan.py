@@ -218,20 +218,24 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     # whose time then stands still)
     steps = int(re.search(r"steps=(\d+)", text).group(1))
     assert 240 <= steps <= 320, text
-    # every Sensors frame answered: a command between each Sensors frame and the next, from the
-    # controller's arming (its first enabled command) to its last command
+    # every Sensors frame taken in and answered, counted rather than timed (the VM's stalls decide
+    # when a command goes out, not whether). Timed per pair, a stall that hands the controller two
+    # Sensors frames at once reads as one unanswered and one answered twice: 1 of 294 pairs here,
+    # 22 of 286 on CI's machine, so the pairs are not judged in the VM.
     rows = frames("ext-flood.candump")
     sensors = [t for t, i, _ in rows if i == SENSORS]
-    commands = [t for t, i, _ in rows if i == COMMAND]
-    armed = min(t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1)
-    window = [t for t in sensors if armed <= t < commands[-1]]
-    unanswered = [a for a, b in zip(window, window[1:]) if not any(a < c <= b for c in commands)]
-    # a VM stall can hand the controller two Sensors frames at once; it answers both, after the
-    # second, which reads here as one unanswered (1 of 294 seen with a benchmark on the host's
-    # other CPU): at most 1 %, and as many commands as Sensors frames over the window
-    answered = [c for c in commands if window[0] < c <= commands[-1]]
-    assert len(window) > 250 and len(unanswered) <= len(window) // 100, (len(window), unanswered[:5])
-    assert len(answered) >= len(window) - 1, (len(answered), len(window))
+    enabled = [db.decode_message(i, d, decode_choices=False)["Enable"] == 1 for t, i, d in rows if i == COMMAND]
+    taken = c.get("ok", 0) + c.get("lost_frames", 0)
+    # none lost on the way in: every Sensors frame on the bus while the controller ran was accepted
+    on_bus = sum(1 for t in sensors if cmd_t[0] <= t <= cmd_t[-1])
+    assert on_bus - 2 <= taken <= len(sensors), (c, on_bus, len(sensors))
+    # none lost on the way out: each armed step's command is on the bus (an implausible frame is
+    # answered by the held command, also enabled), and every accepted frame was answered (the
+    # disabled ones too, with Enable = 0; their count also holds the idle timer's zero commands
+    # from before the first frame)
+    implausible = int(re.search(r"implausible=(\d+)", text).group(1))
+    assert steps <= sum(enabled) <= steps + implausible, (sum(enabled), steps, implausible)
+    assert len(enabled) >= taken, (len(enabled), taken)
 
 
 def kill_trials():
