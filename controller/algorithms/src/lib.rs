@@ -25,6 +25,7 @@ pub mod observer;
 pub mod pid;
 pub mod rbf;
 pub mod safety;
+pub mod sample_period;
 pub mod scenario;
 pub mod shaper;
 pub mod study;

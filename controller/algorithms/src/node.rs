@@ -36,6 +36,7 @@ use ehps_canopen::master::Cia402Master;
 use crate::algorithms::{AnyController, AnyOutput, ControllerConfig};
 use crate::drive_link::DriveLink;
 use crate::safety::{Mode, SafetyConfig, SoftStart, Supervisor, Verdict};
+use crate::sample_period::SamplePeriod;
 use crate::scenario::ReferenceSpec;
 use crate::types::{ControlInput, Internals, Reference};
 use crate::ControlError;
@@ -193,6 +194,8 @@ pub struct ControllerNode {
     /// When the timer sends the next zero command if no `Sensors` frame was answered.
     next_idle_us: u64,
     last_used_us: Option<u64>,
+    /// The sender's sampling period, measured over many frames (see [`SamplePeriod`]).
+    sample_period: SamplePeriod,
     control_time_us: u64,
     held: PumpCommand,
     next_diag_step: u64,
@@ -308,6 +311,7 @@ impl ControllerNode {
             next_timeout_us: None,
             next_idle_us: 0,
             last_used_us: None,
+            sample_period: SamplePeriod::new(period_us),
             control_time_us: 0,
             held: PumpCommand { speed_rad_s: 0.0, enable: false },
             next_diag_step: 0,
@@ -446,17 +450,16 @@ impl ControllerNode {
         self.push(Message::InnerGains(output.inner_gains().saturated()), out);
     }
 
-    /// The interval this frame covers: measured in real time, the period (times one plus the
-    /// frames lost) in lock-step.
-    fn interval_us(&self, now_us: u64, lost_frames: u8) -> u64 {
+    /// The interval this frame covers: in real time the sender's period measured over many
+    /// frames ([`SamplePeriod`]: the arrival jitter of one frame is not the sampling's), in
+    /// lock-step the configured one; either times one plus the frames lost.
+    fn interval_us(&mut self, now_us: u64, lost_frames: u8) -> u64 {
         if self.config.lockstep {
             return self.period_us * (1 + u64::from(lost_frames));
         }
         match self.last_used_us {
-            // the measured interval, at least a tenth of a period (frames read back to back
-            // after a stall; the plausibility check allows a whole period between them)
-            Some(last) => now_us.saturating_sub(last).max(self.period_us / 10),
-            None => self.period_us,
+            Some(last) => self.sample_period.interval_us(now_us.saturating_sub(last), lost_frames),
+            None => self.sample_period.covered_us(lost_frames),
         }
     }
 
@@ -1000,7 +1003,13 @@ mod tests {
         let mut out = Vec::new();
         n.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
         n.on_frame(2000, &sensors(&mut tx, 0.25), &mut out);
-        assert_eq!(n.last_step().unwrap().dt_s, 2e-3, "measured: 2 ms between frames");
+        assert_eq!(n.last_step().unwrap().dt_s, 2e-3, "measured: a sender at 500 Hz, not the configured 1 kHz");
+        // arrival jitter is not sampling: late, early, late, early frames of a sender at 500 Hz
+        for k in 0..100u64 {
+            n.on_frame(4000 + 2000 * k + if k % 2 == 0 { 700 } else { 0 }, &sensors(&mut tx, 0.25), &mut out);
+        }
+        let dt_s = n.last_step().unwrap().dt_s;
+        assert!((dt_s - 2e-3).abs() < 0.05e-3, "{dt_s}: the sender's period, not 2.7 or 1.3 ms");
         let mut l = node_with(AlgorithmId::Pid, ControllerNodeConfig { lockstep: true, ..config(None) });
         let mut tx = E2eSender::new(CanIds::default());
         l.on_frame(0, &sensors(&mut tx, 0.25), &mut out);
