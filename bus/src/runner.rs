@@ -383,7 +383,8 @@ mod tests {
         }
         async fn recv(&mut self) -> Result<CanFrame, BusError> {
             tokio::time::advance(Duration::from_micros(100)).await;
-            CanFrame::new(0x101, &[0; 8]).map_err(|e| BusError::Io { interface: "f".into(), source: std::io::Error::other(e) })
+            CanFrame::new(0x101, &[0; 8])
+                .map_err(|e| BusError::Io { interface: "f".into(), source: std::io::Error::other(e) })
         }
         fn interface(&self) -> &str {
             "flood"

@@ -124,7 +124,8 @@ async fn through_router() -> (zenoh::Session, zenoh::Session, zenoh::Session) {
     config.insert_json5("mode", "\"router\"").unwrap_or_else(|e| panic!("{e}"));
     let router = zenoh::open(config).await.unwrap_or_else(|e| panic!("{e}"));
     let client = || async {
-        let config = ehps_telemetry::zconfig::client(std::slice::from_ref(&endpoint), None).unwrap_or_else(|e| panic!("{e}"));
+        let config =
+            ehps_telemetry::zconfig::client(std::slice::from_ref(&endpoint), None).unwrap_or_else(|e| panic!("{e}"));
         zenoh::open(config).await.unwrap_or_else(|e| panic!("{e}"))
     };
     let (a, b) = (client().await, client().await);

@@ -109,8 +109,9 @@ fn create_part(out: &Path) -> anyhow::Result<(PathBuf, File)> {
         tracing::warn!("--out {shown} does not end in .mcap: Foxglove Studio and Lichtblick look for that extension");
     }
     let part = part_path(out);
-    let file = File::create(&part)
-        .map_err(|e| usage(format!("--out {shown}: cannot create {}: {e} (check the path and its permissions)", part.display())))?;
+    let file = File::create(&part).map_err(|e| {
+        usage(format!("--out {shown}: cannot create {}: {e} (check the path and its permissions)", part.display()))
+    })?;
     Ok((part, file))
 }
 

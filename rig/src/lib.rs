@@ -178,12 +178,13 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     // built here so that the dashboard's port is bound (or found taken) before the rig starts
     // two workers: the publishers, the history's queries and the dashboard share it
     let gateway_rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()?;
-    let dashboard = match dashboard {
-        Some(addr) => Some(gateway_rt.block_on(ehps_dashboard::Dashboard::bind(addr)).map_err(|e| {
-            usage(format!("{e}: give the dashboard another address with --dashboard 127.0.0.1:PORT"))
-        })?),
-        None => None,
-    };
+    let dashboard =
+        match dashboard {
+            Some(addr) => Some(gateway_rt.block_on(ehps_dashboard::Dashboard::bind(addr)).map_err(|e| {
+                usage(format!("{e}: give the dashboard another address with --dashboard 127.0.0.1:PORT"))
+            })?),
+            None => None,
+        };
     let dashboard_url = dashboard.as_ref().map(ehps_dashboard::Dashboard::url);
     let gateway_thread = {
         let (counters, bus_load, stop) = (counters.clone(), bus_load.clone(), stop_gateway.clone());

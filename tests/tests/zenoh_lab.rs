@@ -22,7 +22,9 @@ fn lab_config(port: u16) -> zenoh::Config {
     let mut config = zenoh::Config::from_file(root.join("config/zenohd-lab.json5")).unwrap();
     config.insert_json5("listen/endpoints", &format!("[\"tcp/127.0.0.1:{port}\"]")).unwrap();
     let users = root.join("config/zenoh/users.txt");
-    config.insert_json5("transport/auth/usrpwd/dictionary_file", &format!("{:?}", users.display().to_string())).unwrap();
+    config
+        .insert_json5("transport/auth/usrpwd/dictionary_file", &format!("{:?}", users.display().to_string()))
+        .unwrap();
     config
 }
 
@@ -89,10 +91,7 @@ async fn the_viewer_subscribes_but_its_puts_reach_nobody() {
     let rig1 = client(port, "rig1").await;
     // both at once, so that the control case proves the subscription was in place
     let puts = async {
-        tokio::join!(
-            exchange(&viewer, &["ehps/rig1/viewer_put"], &sub),
-            exchange(&rig1, &["ehps/rig1/sensors"], &sub)
-        )
+        tokio::join!(exchange(&viewer, &["ehps/rig1/viewer_put"], &sub), exchange(&rig1, &["ehps/rig1/sensors"], &sub))
     };
     let (a, b) = puts.await;
     let mut got = [a, b].concat();

@@ -33,8 +33,8 @@ use serde::{Deserialize, Serialize};
 use crate::acnn::{Acnn, AcnnConfig, AcnnStep};
 use crate::levant::{Levant, LevantConfig};
 use crate::observer::{DisturbanceObserver, ObserverConfig};
-use crate::shaper::{ReferenceShaper, ShaperConfig};
 use crate::rbf::RbfApproximator;
+use crate::shaper::{ReferenceShaper, ShaperConfig};
 use crate::types::{clamp_command, ControlInput, Internals};
 
 /// Backstepping gains (Table 2) and limits.

@@ -227,10 +227,8 @@ async fn events(State(app): State<AppState>) -> Sse<impl Stream<Item = Result<Ev
     let stopped = async move {
         let _ = stopping.wait_for(|s| *s).await;
     };
-    let stream = stream::iter(snapshot)
-        .chain(live)
-        .take_until(Box::pin(stopped))
-        .map(|text| Ok(Event::default().data(&*text)));
+    let stream =
+        stream::iter(snapshot).chain(live).take_until(Box::pin(stopped)).map(|text| Ok(Event::default().data(&*text)));
     Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(5)))
 }
 

@@ -281,8 +281,11 @@ impl Rig {
         let received: u64 = self.loss.iter().map(|l| l.received).sum();
         let lost: u64 = self.loss.iter().map(|l| l.lost).sum();
         let rate = if received + lost == 0 { 0.0 } else { lost as f64 / (received + lost) as f64 };
-        let by_key =
-            Key::ALL.into_iter().filter(|k| self.loss[k.index()].received > 0).map(|k| (k.suffix(), self.loss[k.index()])).collect();
+        let by_key = Key::ALL
+            .into_iter()
+            .filter(|k| self.loss[k.index()].received > 0)
+            .map(|k| (k.suffix(), self.loss[k.index()]))
+            .collect();
         LossView { received, lost, rate, by_key }
     }
 
@@ -304,10 +307,8 @@ impl Rig {
 
     /// Takes the pending points into an update.
     fn push(&mut self, rig: &str, now_s: f64) -> Update {
-        let series = Series::ALL
-            .into_iter()
-            .filter_map(|s| self.pending[s as usize].take().map(|p| (s.name(), p)))
-            .collect();
+        let series =
+            Series::ALL.into_iter().filter_map(|s| self.pending[s as usize].take().map(|p| (s.name(), p))).collect();
         self.dirty = false;
         self.last_push_s = Some(now_s);
         self.updates += 1;
@@ -425,8 +426,7 @@ impl Hub {
     pub fn snapshot(&self, now_s: f64) -> Vec<Message> {
         let mut out = vec![Message::Rigs { rigs: self.rigs() }];
         for (name, rig) in &self.rigs {
-            let series =
-                Series::ALL.into_iter().filter_map(|s| rig.last[s as usize].map(|p| (s.name(), p))).collect();
+            let series = Series::ALL.into_iter().filter_map(|s| rig.last[s as usize].map(|p| (s.name(), p))).collect();
             out.push(Message::Update(Box::new(Update { snapshot: true, ..rig.view(name, now_s, series) })));
         }
         out
@@ -558,7 +558,9 @@ mod tests {
         let command = r#"{"t_s":2.0,"counter":3,"speed_rad_s":-12.5,"enable":true,"lost_frames":0}"#;
         let status = r#"{"t_s":2.0,"node":"controller","state":"fault","trip_cause":"sensors_timeout","fault_code":1,"faults":["sensors_timeout"]}"#;
         let bus = r#"{"t_s":2.0,"window_s":1.0,"frames_per_s":{"0x101":1000.0},"bus_load":0.262,"bitrate_bit_s":1000000.0,"frames_by_class":{"ok":1,"lost_frames":0,"wrong_length":0,"bad_crc":0,"repeated_counter":0,"wrong_sequence":0,"out_of_range":0,"unknown_id":0},"queue_drops":0}"#;
-        for (key, text) in [("controller", controller), ("command", command), ("status/controller", status), ("bus", bus)] {
+        for (key, text) in
+            [("controller", controller), ("command", command), ("status/controller", status), ("bus", bus)]
+        {
             hub.on_sample(&format!("ehps/a/{key}"), text.as_bytes(), Some(0), 0.0);
         }
         hub.on_sample("ehps/a/sensors", b"{not json", Some(1), 0.0);

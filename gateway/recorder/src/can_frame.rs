@@ -70,8 +70,8 @@ impl CanFrame {
         if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
             return Err(NotACandumpLine("time stamp fraction: 1 to 9 digits"));
         }
-        let frac_ns: u64 = frac.parse::<u64>().map_err(|_| NotACandumpLine("time stamp fraction"))?
-            * 10u64.pow(9 - frac.len() as u32);
+        let frac_ns: u64 =
+            frac.parse::<u64>().map_err(|_| NotACandumpLine("time stamp fraction"))? * 10u64.pow(9 - frac.len() as u32);
         let stamp_ns = secs
             .checked_mul(1_000_000_000)
             .and_then(|ns| ns.checked_add(frac_ns))

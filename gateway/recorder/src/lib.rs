@@ -222,7 +222,12 @@ impl<W: Write + Seek> Recorder<W> {
             // the compressing is done on the recording thread: no zstd worker threads
             .compression_threads(0)
             .create(out)?;
-        Ok(Self { writer: Some(writer), schema_ids: BTreeMap::new(), channel_ids: HashMap::new(), stats: Stats::default() })
+        Ok(Self {
+            writer: Some(writer),
+            schema_ids: BTreeMap::new(),
+            channel_ids: HashMap::new(),
+            stats: Stats::default(),
+        })
     }
 
     /// What has been written and skipped so far.
@@ -241,7 +246,8 @@ impl<W: Write + Seek> Recorder<W> {
             return Ok(id);
         }
         let name = schema_name(key);
-        let data = serde_json::to_vec(&schema_of(key)).map_err(|source| RecordError::Schema { name: name.clone(), source })?;
+        let data =
+            serde_json::to_vec(&schema_of(key)).map_err(|source| RecordError::Schema { name: name.clone(), source })?;
         let writer = self.writer.as_mut().ok_or(RecordError::Finished)?;
         let id = writer.add_schema(&name, SCHEMA_ENCODING, &data)?;
         self.schema_ids.insert(key, id);
@@ -254,7 +260,8 @@ impl<W: Write + Seek> Recorder<W> {
             return Ok(id);
         }
         let schema_id = self.schema_id(key)?;
-        let metadata = BTreeMap::from([("rig".to_string(), rig.to_string()), ("key".to_string(), key.suffix().to_string())]);
+        let metadata =
+            BTreeMap::from([("rig".to_string(), rig.to_string()), ("key".to_string(), key.suffix().to_string())]);
         let writer = self.writer.as_mut().ok_or(RecordError::Finished)?;
         let id = writer.add_channel(schema_id, topic, MESSAGE_ENCODING, &metadata)?;
         self.channel_ids.insert(topic.to_string(), id);
@@ -294,7 +301,11 @@ impl<W: Write + Seek> Recorder<W> {
             (sample.payload, stamp.t_s.and_then(secs_to_ns))
         };
         let channel_id = self.channel_id(sample.key_expr, rig, key)?;
-        let stats = self.stats.topics.get_mut(sample.key_expr).ok_or_else(|| RecordError::NoChannel(sample.key_expr.to_string()))?;
+        let stats = self
+            .stats
+            .topics
+            .get_mut(sample.key_expr)
+            .ok_or_else(|| RecordError::NoChannel(sample.key_expr.to_string()))?;
         let full_sequence = match sample.attachment.and_then(ehps_telemetry::sequence_of) {
             Some(seq) => {
                 if let Some(last) = stats.last_sequence {

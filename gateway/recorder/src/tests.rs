@@ -2,15 +2,16 @@
 
 use std::io::Cursor;
 
-use ehps_telemetry::schema::{CommandPayload, Payload, SensorsPayload};
 use ehps_telemetry::gateway::sequence_attachment;
+use ehps_telemetry::schema::{CommandPayload, Payload, SensorsPayload};
 
 use super::*;
 
 const T0_NS: u64 = 1_797_226_637_000_000_000;
 
 fn sensors(t_s: f64, x_m: f64) -> String {
-    Payload::Sensors(SensorsPayload { t_s, counter: Some(3), x_m, p1_pa: 2.0e6, p2_pa: 1.5e6, lost_frames: 0 }).to_text()
+    Payload::Sensors(SensorsPayload { t_s, counter: Some(3), x_m, p1_pa: 2.0e6, p2_pa: 1.5e6, lost_frames: 0 })
+        .to_text()
 }
 
 fn command(t_s: f64) -> String {
@@ -173,7 +174,8 @@ fn messages_carry_sequence_times_and_the_payload() {
 
 #[test]
 fn every_key_has_a_schema_and_the_zenoh_stamp_is_the_fallback() {
-    let mut recorder = Recorder::with_options(Cursor::new(Vec::new()), RecorderOptions { compress: false, chunk_size: 256 }).unwrap();
+    let mut recorder =
+        Recorder::with_options(Cursor::new(Vec::new()), RecorderOptions { compress: false, chunk_size: 256 }).unwrap();
     for (i, key) in Key::ALL.into_iter().enumerate() {
         let payload = if key == Key::Raw { "(5.000001) can0 7FF#".to_string() } else { r#"{"x":1}"#.to_string() };
         let seq = sequence_attachment(u64::from(u32::MAX) + 1 + i as u64);
@@ -242,7 +244,9 @@ fn a_finished_recorder_refuses_more_and_dropping_one_still_ends_the_file() {
 fn key_expressions() {
     assert_eq!(parse_key_expr("ehps/rig/status/plant"), Some(("rig", Key::StatusPlant)));
     assert_eq!(parse_key_expr("ehps/pytest/raw"), Some(("pytest", Key::Raw)));
-    for k in ["ehps/rig/alive/gateway", "ehps//sensors", "ehps/rig", "ehps/*/sensors", "ehps/rig/sensors/x", "x/rig/sensors"] {
+    for k in
+        ["ehps/rig/alive/gateway", "ehps//sensors", "ehps/rig", "ehps/*/sensors", "ehps/rig/sensors/x", "x/rig/sensors"]
+    {
         assert_eq!(parse_key_expr(k), None, "{k}");
     }
     assert_eq!(schema_name(Key::StatusController), "ehps.status.controller");

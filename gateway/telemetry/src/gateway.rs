@@ -103,10 +103,7 @@ pub async fn run_gateway<T: Transport>(
         publishers.push(p);
     }
     let history = Arc::new(Mutex::new(History::<Arc<[u8]>>::new(config.history)));
-    let queryable = session
-        .declare_queryable(format!("ehps/{}/history/**", config.rig))
-        .await
-        .map_err(zerr)?;
+    let queryable = session.declare_queryable(format!("ehps/{}/history/**", config.rig)).await.map_err(zerr)?;
     let answering = answer_history(queryable, history.clone(), config.rig.clone());
     let (tx, mut rx) = mpsc::channel::<(Key, u64, String)>(config.queue_capacity.max(1));
     let publish_counters = counters.clone();
@@ -248,7 +245,8 @@ async fn answer_history(
             for (key, on, kept) in replies {
                 let encoding = if key == Key::Raw { Encoding::TEXT_PLAIN } else { Encoding::APPLICATION_JSON };
                 let payload = kept.payload.to_vec();
-                let reply = query.reply(on, payload).encoding(encoding).attachment(sequence_attachment(kept.seq).to_vec());
+                let reply =
+                    query.reply(on, payload).encoding(encoding).attachment(sequence_attachment(kept.seq).to_vec());
                 if let Err(e) = reply.wait() {
                     tracing::debug!("history reply: {e}");
                 }

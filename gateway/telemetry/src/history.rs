@@ -72,8 +72,7 @@ impl<T: AsRef<[u8]> + Clone> History<T> {
         let ring = &mut self.rings[key.index()];
         self.payload_bytes += payload.as_ref().len();
         ring.push_back(Kept { t_s, seq, payload });
-        while ring.len() > cap || (ring.len() > 1 && ring.front().is_some_and(|k| k.t_s < t_s - self.config.depth_s))
-        {
+        while ring.len() > cap || (ring.len() > 1 && ring.front().is_some_and(|k| k.t_s < t_s - self.config.depth_s)) {
             if let Some(old) = ring.pop_front() {
                 self.payload_bytes -= old.payload.as_ref().len();
             }

@@ -197,7 +197,8 @@ pub fn diagnose(at: &Where, error: &str) -> GatewayError {
         if let Some(endpoint) = at.connect.iter().find(|e| answers_tcp(e)) {
             return GatewayError::Refused { endpoint: endpoint.clone(), had_credentials: at.has_user };
         }
-        let endpoints = if at.connect.is_empty() { "the configuration's endpoints".to_string() } else { at.connect.join(", ") };
+        let endpoints =
+            if at.connect.is_empty() { "the configuration's endpoints".to_string() } else { at.connect.join(", ") };
         return GatewayError::Unreachable { endpoints };
     }
     GatewayError::Zenoh(format!("opening the session: {error}"))
@@ -234,7 +235,10 @@ mod tests {
     #[test]
     fn connect_alone_makes_a_client_and_nothing_makes_the_fallback() {
         let w = where_of(&build(&options(&[], &["tcp/127.0.0.1:7500"], Fallback::Listen)).unwrap());
-        assert_eq!((w.mode.as_str(), w.listen.len(), w.connect.as_slice()), ("client", 0, &["tcp/127.0.0.1:7500".to_string()][..]));
+        assert_eq!(
+            (w.mode.as_str(), w.listen.len(), w.connect.as_slice()),
+            ("client", 0, &["tcp/127.0.0.1:7500".to_string()][..])
+        );
         let w = where_of(&build(&options(&[], &[], Fallback::Listen)).unwrap());
         assert_eq!((w.mode.as_str(), w.listen.as_slice()), ("peer", &[DEFAULT_LISTEN.to_string()][..]));
         let w = where_of(&build(&options(&[], &[], Fallback::Connect)).unwrap());
@@ -255,13 +259,12 @@ mod tests {
 
     #[test]
     fn errors_are_told_apart() {
-        let at = Where {
-            mode: "client".into(),
-            listen: vec![],
-            connect: vec!["tcp/127.0.0.1:1".into()],
-            has_user: false,
-        };
-        assert!(matches!(diagnose(&at, "Unable to connect to any of [tcp/127.0.0.1:1]"), GatewayError::Unreachable { .. }));
+        let at =
+            Where { mode: "client".into(), listen: vec![], connect: vec!["tcp/127.0.0.1:1".into()], has_user: false };
+        assert!(matches!(
+            diagnose(&at, "Unable to connect to any of [tcp/127.0.0.1:1]"),
+            GatewayError::Unreachable { .. }
+        ));
         let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let ep = format!("tcp/127.0.0.1:{}", l.local_addr().unwrap().port());
         let at = Where { connect: vec![ep.clone()], ..at };

@@ -61,7 +61,10 @@ fn ten_seconds_of_a_1_khz_rig_fit_in_a_few_megabytes() {
         Key::ALL.into_iter().map(|k| (k, history.range(k, f64::NEG_INFINITY, f64::INFINITY).len())).collect();
     // and the `Arc`'s two counts per sample, which `bytes` does not see
     let mib = (history.bytes() + 16 * history.len()) as f64 / (1024.0 * 1024.0);
-    println!("history at the default depth (10 s), native 1 kHz rig: {} samples, {mib:.2} MiB; per key {per_key:?}", history.len());
+    println!(
+        "history at the default depth (10 s), native 1 kHz rig: {} samples, {mib:.2} MiB; per key {per_key:?}",
+        history.len()
+    );
     // 10 s of each periodic key, to the period (the first sample kept is within the depth)
     let count = |k: Key| per_key.iter().find(|(key, _)| *key == k).map(|(_, n)| *n).unwrap();
     assert!((10_000..=10_001).contains(&count(Key::Sensors)), "{per_key:?}");
