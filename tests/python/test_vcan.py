@@ -254,9 +254,12 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         if victim == "plant":
             last = max(t for t, i, _ in rows if i == SENSORS)
             before = [e for t, e in commands if t <= last]
-            if before and not before[-1]:
+            plant = [db.decode_message(i, d, decode_choices=False)["State"] for t, i, d in rows if i == STATUS_PLANT and t <= last]
+            if (before and not before[-1]) or (plant and plant[-1] != 1):
                 # the controller was in its safe state before the kill (a VM stall longer than its
-                # watchdog tripped it, latched): nothing left to show
+                # watchdog tripped it, latched), or the plant in its own safe stop (a stall longer
+                # than the plant's command watchdog; the controller holds at its next frame, which
+                # was the last: 0.5 ms after it in a run seen): nothing left to show
                 already_safe.append(k)
                 continue
             safe = [t for t, e in commands if t > last and not e]
@@ -273,7 +276,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             f"{victim} killed: {len(d)} trials, safe state after min {d[0] * 1e3:.0f} / median {d[len(d) // 2] * 1e3:.0f} / "
             f"max {d[-1] * 1e3:.0f} ms (three periods: {3 * PERIOD * 1e3:.0f} ms)"
         )
-    report.append(f"controller already tripped (a VM stall, latched) before the plant was killed: {len(already_safe)} trials {already_safe}")
+    report.append(f"controller tripped or plant in safe stop (a VM stall) before the plant was killed: {len(already_safe)} trials {already_safe}")
     out("kill-trials.report").write_text("\n".join(report) + "\n")
     print("\n".join(report))
     assert len(already_safe) <= len(kill_trials()) // 10, already_safe
