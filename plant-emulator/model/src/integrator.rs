@@ -1,5 +1,9 @@
 //! Classic fourth-order Runge–Kutta with a fixed step, and the plant that integrates the model
 //! with it (input held over the step, end stops enforced after it).
+//!
+//! [`Plant::step`] runs the generic [`rk4_step`]'s stages in the same order of operations on plain
+//! arrays, with the model's derivative inlined and the pump flow computed once per step: the same
+//! bits (a test holds that), in less time (it is the sweeps' hot loop).
 
 use nalgebra::Vector4;
 
@@ -40,6 +44,18 @@ pub fn rk4_step(f: impl Fn(&Vector4<f64>) -> Vector4<f64>, y: &Vector4<f64>, h: 
     let k3 = f(&(y + k2 * (h / 2.0)));
     let k4 = f(&(y + k3 * h));
     y + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0)
+}
+
+/// [`rk4_step`] of the model's derivative on arrays, operation for operation (nalgebra's vector
+/// sums are element by element in the same order).
+#[inline(always)]
+fn rk4_step_model(model: &Model, q_p: f64, f_ext_n: f64, y: &[f64; 4], h: f64) -> [f64; 4] {
+    let stage = |k: &[f64; 4], a: f64| -> [f64; 4] { std::array::from_fn(|i| y[i] + k[i] * a) };
+    let k1 = model.rates(y, q_p, f_ext_n);
+    let k2 = model.rates(&stage(&k1, h / 2.0), q_p, f_ext_n);
+    let k3 = model.rates(&stage(&k2, h / 2.0), q_p, f_ext_n);
+    let k4 = model.rates(&stage(&k3, h), q_p, f_ext_n);
+    std::array::from_fn(|i| y[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0))
 }
 
 /// The simulated plant: the model, its state and the time, advanced by fixed RK4 steps.
@@ -87,7 +103,8 @@ impl Plant {
     pub fn step(&mut self, u_v: f64, f_ext_n: f64, h_s: f64) -> PlantState {
         let u = self.saturate(u_v);
         let model = &self.model;
-        let mut y = rk4_step(|y| model.derivative(y, u, f_ext_n), &self.state.to_vector(), h_s);
+        let s = self.state;
+        let mut y = rk4_step_model(model, model.pump_flow_m3_s(u), f_ext_n, &[s.x_m, s.v_m_s, s.p1_pa, s.p2_pa], h_s);
         let l = model.params.l_m;
         if y[0] <= 0.0 {
             y[0] = 0.0;
@@ -96,8 +113,50 @@ impl Plant {
             y[0] = l;
             y[1] = y[1].min(0.0);
         }
-        self.state = PlantState::from_vector(&y);
+        self.state = PlantState { x_m: y[0], v_m_s: y[1], p1_pa: y[2], p2_pa: y[3] };
         self.t_s += h_s;
         self.state
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::PlantParams;
+
+    /// The plant's array RK4 is the generic [`rk4_step`] of [`Model::derivative`] with the end
+    /// stops after it, bit for bit: through the stroke, into both stops and out again.
+    #[test]
+    fn the_plant_step_is_the_generic_rk4_step_bit_for_bit() {
+        let model = Model::new(PlantParams::default()).unwrap();
+        let mut plant = Plant::new(model.clone());
+        let mut reference = plant.state();
+        let (mut at_a_stop, l) = (0, model.params.l_m);
+        for k in 0..100_000 {
+            // 4 s out (into the top stop), 4 s in (into the bottom), 2 s of a sine
+            let u = match k / 40_000 {
+                0 => 10.0,
+                1 => -10.0,
+                _ => 2.5 * (k as f64 * 1e-3).sin(),
+            };
+            let f_ext = 500.0 * (k as f64 * 2e-4).cos();
+            let after = plant.step(u, f_ext, DEFAULT_STEP_S);
+            let mut y = rk4_step(
+                |y| model.derivative(y, saturate(u, model.params.u_max_v), f_ext),
+                &reference.to_vector(),
+                DEFAULT_STEP_S,
+            );
+            if y[0] <= 0.0 {
+                y[0] = 0.0;
+                y[1] = y[1].max(0.0);
+            } else if y[0] >= l {
+                y[0] = l;
+                y[1] = y[1].min(0.0);
+            }
+            reference = PlantState::from_vector(&y);
+            assert_eq!(after, reference, "step {k}");
+            at_a_stop += usize::from(after.x_m == 0.0 || after.x_m == l);
+        }
+        assert!(at_a_stop > 1000, "the run reached the end stops ({at_a_stop} steps there)");
     }
 }

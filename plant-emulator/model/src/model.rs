@@ -99,6 +99,7 @@ impl Model {
     /// The regularised orifice law C_d·A·sqrt(2/ρ)·dp/(dp² + dp_tr²)^(1/4): the square-root law
     /// far from zero, linear (laminar) near it, so its slope stays finite and RK4 stays stable
     /// at h = 0.1 ms.
+    #[inline(always)]
     fn orifice(&self, area_m2: f64, dp_pa: f64) -> f64 {
         if dp_pa <= 0.0 || area_m2 == 0.0 {
             return 0.0;
@@ -136,9 +137,17 @@ impl Model {
     /// dy/dt for y = [x, v, p1, p2] at command `u_v` (already saturated) and external load
     /// `f_ext_n`. At an end stop a force pushing into the stop produces no motion.
     pub fn derivative(&self, y: &Vector4<f64>, u_v: f64, f_ext_n: f64) -> Vector4<f64> {
+        let [dx, dv, dp1, dp2] = self.rates(&[y[0], y[1], y[2], y[3]], self.pump_flow_m3_s(u_v), f_ext_n);
+        Vector4::new(dx, dv, dp1, dp2)
+    }
+
+    /// [`Self::derivative`] on an array, with the pump flow `q_p` computed once per step by the
+    /// caller: what [`crate::Plant::step`] runs four times a step. The same operations in the same
+    /// order, so both give the same bits.
+    #[inline(always)]
+    pub(crate) fn rates(&self, y: &[f64; 4], q_p: f64, f_ext_n: f64) -> [f64; 4] {
         let p = &self.params;
-        let (x, v, p1, p2) = (y[0], y[1], y[2], y[3]);
-        let q_p = self.pump_flow_m3_s(u_v);
+        let [x, v, p1, p2] = *y;
         let q_cv1 = self.orifice(p.a_cv_m2, p.p_t_pa - p1);
         let q_cv2 = self.orifice(p.a_cv_m2, p.p_t_pa - p2);
         let q_rv1 = self.orifice(p.a_rv_m2, p1 - p.p_rv_pa);
@@ -161,7 +170,7 @@ impl Model {
         }
         let dp1 = p.beta_e_pa / v1 * (q_p - self.a1_m2 * dx + q_cv1 - q_rv1 - q_li);
         let dp2 = p.beta_e_pa / v2 * (-q_p + self.a2_m2 * dx + q_cv2 - q_rv2 + q_li);
-        Vector4::new(dx, dv, dp1, dp2)
+        [dx, dv, dp1, dp2]
     }
 }
 
