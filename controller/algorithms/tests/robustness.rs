@@ -16,7 +16,7 @@ const MM: f64 = 1e-3;
 /// Settled error of the cases the README names as not yet within 1 mm: (case, measured, mm).
 /// The load steps: physics (the pump's force rate bounds the deviation at 1.6–2.6 mm at 1 kHz).
 const NOT_YET_WITHIN_1_MM: [(&str, f64); 5] =
-    [("load-step+2kN", 3.53), ("load-step-2kN", 3.05), ("coulomb-x2", 1.14), ("noise-x10", 1.86), ("delay-2", 5.50)];
+    [("load-step+2kN", 3.53), ("load-step-2kN", 3.05), ("coulomb-x2", 1.14), ("noise-x10", 1.86), ("delay-2", 2.95)];
 
 fn scenarios() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios")
