@@ -13,11 +13,11 @@
 //! configured one is found from its first gap on, and lost frames count through the E2E counter.
 //! The estimate is the mean of the middle half of the last 64 gaps (each divided by one plus the
 //! frames lost, and clamped to ¼–4× the configured period), not the mean of all: a sender that
-//! skips a period now and then (the plant emulator, under load, skips periods it was late for without integrating them,
-//! so its own time stands still) sends a gap of two periods that is still one period of its time,
-//! and a mean of all would take every such gap for a slower sender. What it does not do: see a
-//! sender that stops sampling without losing a counter value for more than a quarter of the
-//! window, or a period beyond the clamp.
+//! skips a period now and then (the plant emulator, under load, skips the periods it was late
+//! for without integrating them, so its own time stands still) sends a gap of two periods that is
+//! still one period of its time, and a mean of all would take every such gap for a slower sender.
+//! What it does not do: see a sender that stops sampling without losing a counter value for more
+//! than a quarter of the window, or a period beyond the clamp.
 
 /// How many gaps the estimate is taken over.
 const WINDOW: usize = 64;

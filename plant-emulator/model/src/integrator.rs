@@ -58,6 +58,19 @@ fn rk4_step_model(model: &Model, q_p: f64, f_ext_n: f64, y: &[f64; 4], h: f64) -
     std::array::from_fn(|i| y[i] + (k1[i] + k2[i] * 2.0 + k3[i] * 2.0 + k4[i]) * (h / 6.0))
 }
 
+/// The end stops after a step of y = [x, v, p1, p2]: the piston at 0 or `l_m`, and no speed
+/// further into the stop.
+fn hold_at_end_stops(mut y: [f64; 4], l_m: f64) -> [f64; 4] {
+    if y[0] <= 0.0 {
+        y[0] = 0.0;
+        y[1] = y[1].max(0.0);
+    } else if y[0] >= l_m {
+        y[0] = l_m;
+        y[1] = y[1].min(0.0);
+    }
+    y
+}
+
 /// The simulated plant: the model, its state and the time, advanced by fixed RK4 steps.
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -104,15 +117,8 @@ impl Plant {
         let u = self.saturate(u_v);
         let model = &self.model;
         let s = self.state;
-        let mut y = rk4_step_model(model, model.pump_flow_m3_s(u), f_ext_n, &[s.x_m, s.v_m_s, s.p1_pa, s.p2_pa], h_s);
-        let l = model.params.l_m;
-        if y[0] <= 0.0 {
-            y[0] = 0.0;
-            y[1] = y[1].max(0.0);
-        } else if y[0] >= l {
-            y[0] = l;
-            y[1] = y[1].min(0.0);
-        }
+        let y = rk4_step_model(model, model.pump_flow_m3_s(u), f_ext_n, &[s.x_m, s.v_m_s, s.p1_pa, s.p2_pa], h_s);
+        let y = hold_at_end_stops(y, model.params.l_m);
         self.state = PlantState { x_m: y[0], v_m_s: y[1], p1_pa: y[2], p2_pa: y[3] };
         self.t_s += h_s;
         self.state
@@ -124,8 +130,8 @@ mod tests {
     use super::*;
     use crate::PlantParams;
 
-    /// The plant's array RK4 is the generic [`rk4_step`] of [`Model::derivative`] with the end
-    /// stops after it, bit for bit: through the stroke, into both stops and out again.
+    /// The plant's array RK4 is the generic [`rk4_step`] of [`Model::derivative`] (with the same
+    /// end stops after it), bit for bit: through the stroke, into both stops and out again.
     #[test]
     fn the_plant_step_is_the_generic_rk4_step_bit_for_bit() {
         let model = Model::new(PlantParams::default()).unwrap();
@@ -141,19 +147,13 @@ mod tests {
             };
             let f_ext = 500.0 * (k as f64 * 2e-4).cos();
             let after = plant.step(u, f_ext, DEFAULT_STEP_S);
-            let mut y = rk4_step(
+            let y = rk4_step(
                 |y| model.derivative(y, saturate(u, model.params.u_max_v), f_ext),
                 &reference.to_vector(),
                 DEFAULT_STEP_S,
             );
-            if y[0] <= 0.0 {
-                y[0] = 0.0;
-                y[1] = y[1].max(0.0);
-            } else if y[0] >= l {
-                y[0] = l;
-                y[1] = y[1].min(0.0);
-            }
-            reference = PlantState::from_vector(&y);
+            let y = hold_at_end_stops([y[0], y[1], y[2], y[3]], l);
+            reference = PlantState { x_m: y[0], v_m_s: y[1], p1_pa: y[2], p2_pa: y[3] };
             assert_eq!(after, reference, "step {k}");
             at_a_stop += usize::from(after.x_m == 0.0 || after.x_m == l);
         }
