@@ -339,10 +339,9 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
     // undisturbed: every Sensors frame the plant sent reached the controller, and every one
     // after arming (ten frames) was a step
     assert!(ctrl.frames[0] + 2 >= plant.periods && ctrl.steps + 12 >= ctrl.frames[0], "{ctrl:?} {plant:?}");
-    // 3 s of control time in the sender's measured period: about 3000 steps (the trimmed mean of
-    // the gaps sits a few µs either side of 1 ms: 4007–4012 steps in the demo's 4 s), fewer when
-    // this machine's stalls made the plant skip more than a quarter of its periods
-    assert!((2000..=3100).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
+    // 3 s of control time (the sender's measured period): at most 3000 steps, fewer by the periods
+    // this machine's stalls made the plant skip (2685 seen with the other tests running beside it)
+    assert!((2000..=3000).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
     assert_eq!((ctrl.timeouts, ctrl.trips), (0, 0), "no Sensors frame was late by 100 periods");
     assert_eq!(plant.safe_stops, 0, "no command was late by 100 periods");
 }
