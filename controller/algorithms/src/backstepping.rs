@@ -206,6 +206,10 @@ pub struct BacksteppingConfig {
     /// Take the velocity for e2 from the observer instead of Levant's differentiator (the
     /// observer's uses the measured force; Levant's only the position).
     pub velocity_from_observer: bool,
+    /// Evaluate f2's nominal friction b1·v + b2·tanh(v/v_s) at the (shaped) reference velocity
+    /// instead of the estimate (not in the paper; false is the paper's design). See
+    /// [`Backstepping::step`] for why.
+    pub friction_from_reference: bool,
     /// The reference shaper (not in the paper; `enabled = false` is the paper's design): a step
     /// becomes an approach the pump can follow.
     pub shaper: ShaperConfig,
@@ -232,6 +236,7 @@ impl BacksteppingConfig {
             // friction and noise but with a command delay of two periods (what a bus adds) the
             // loop on it went unstable (157 mm, scenarios/robustness.toml, case delay-2)
             velocity_from_observer: false,
+            friction_from_reference: true,
             shaper: ShaperConfig::default(),
         }
     }
@@ -242,6 +247,7 @@ impl BacksteppingConfig {
         c.gains.gamma_load = 0.0;
         c.disturbance_observer = ObserverConfig::off();
         c.velocity_from_observer = false;
+        c.friction_from_reference = false;
         c.shaper = ShaperConfig::off();
         c
     }
@@ -255,6 +261,7 @@ impl BacksteppingConfig {
             acnn_outer: AcnnConfig { input_scale: 1.0e-4, ..AcnnConfig::default() },
             disturbance_observer: ObserverConfig::off(),
             velocity_from_observer: false,
+            friction_from_reference: false,
             shaper: ShaperConfig::off(),
             ..Self::model_free()
         }
@@ -289,6 +296,9 @@ impl BacksteppingConfig {
             "disturbance_observer",
             &[("bandwidth_rad_s", o.bandwidth_rad_s), ("limit_n", o.limit_n)],
         )?;
+        if let Some(wd) = o.disturbance_bandwidth_rad_s {
+            crate::error::require_positive("disturbance_observer", &[("disturbance_bandwidth_rad_s", wd)])?;
+        }
         self.acnn_outer.validate("acnn_outer")?;
         self.acnn_inner.validate("acnn_inner")
     }
@@ -412,6 +422,7 @@ pub struct Backstepping<H> {
     levant: Levant,
     observer: Option<DisturbanceObserver>,
     velocity_from_observer: bool,
+    friction_from_reference: bool,
     shaper: ReferenceShaper,
     schedulers: Option<(Acnn, Acnn)>,
     rng: Pcg64,
@@ -447,6 +458,7 @@ impl<H: Hydraulics> Backstepping<H> {
                 .enabled()
                 .then(|| DisturbanceObserver::new(config.disturbance_observer.clone())),
             velocity_from_observer: config.velocity_from_observer,
+            friction_from_reference: config.friction_from_reference,
             shaper: ReferenceShaper::new(config.shaper.clone()),
             schedulers,
             rng: Pcg64::seed_from_u64(seed),
@@ -490,7 +502,16 @@ impl<H: Hydraulics> Backstepping<H> {
         let [k_s, eta_s] = outer.gains;
         let [k_3, eta_3] = inner.gains;
         let g2 = 1.0 / m.m_kg;
-        let f2 = m.f2(v_hat) - (self.load_estimate_n + disturbance_n) / m.m_kg;
+        // The nominal Coulomb term b2·tanh(v/v_s) has a slope of b2/v_s = 2.6e5 N·s/m at v = 0
+        // (v_s = 1 mm/s), 85 times the sliding surface's own m·(λ + K_s). Evaluated at the
+        // estimate it is a velocity feedback of that gain wherever the piston reverses, on a
+        // differentiated, quantised position and through the command's delay: with two periods of
+        // delay every reversal set off a 65 Hz burst at full command (2.95 mm, case delay-2).
+        // At the reference velocity it is a feedforward of the friction the motion asked for,
+        // smooth because the reference is; the observer's d̂ (which models friction at its own
+        // v̂) and the sliding surface take what differs.
+        let v_friction = if self.friction_from_reference { r.v_m_s } else { v_hat };
+        let f2 = m.f2(v_friction) - (self.load_estimate_n + disturbance_n) / m.m_kg;
         let x3d = (-f2 + r.a_m_s2 - g.lambda * e2 - k_s * s - eta_s * (s / g.delta).tanh()) / g2;
         // Conditional integration, as in the PID: while the pump is saturated the error is not the
         // load's doing, and integrating it would wind the estimate up.
@@ -532,5 +553,47 @@ impl<H: Hydraulics> Backstepping<H> {
             load_estimate_n: self.load_estimate_n,
             disturbance_n,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rbf::RbfConfig;
+    use crate::types::Reference;
+
+    /// The spread of x3d over a second of a piston at rest on its reference, the position read
+    /// toggling by one count (1 µm) each period, as a quantised sensor at rest does.
+    fn x3d_spread_at_rest(friction_from_reference: bool) -> f64 {
+        let config = BacksteppingConfig { friction_from_reference, gain_scheduling: false, ..BacksteppingConfig::model_free() };
+        let mechanics = Mechanics::nominal(&PlantParams::default());
+        let mut c = BsmRbf::new(&config, mechanics, RbfApproximator::new(RbfConfig::default()), 1);
+        let reference = Reference { x_m: 0.25, ..Reference::default() };
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for k in 0..2000 {
+            let x_m = 0.25 + 1e-6 * f64::from(k % 2);
+            let out = c.step(&ControlInput { x_m, p1_pa: 20e5, p2_pa: 20e5, reference }, 1e-3);
+            if k >= 1000 {
+                lo = lo.min(out.x3d_n);
+                hi = hi.max(out.x3d_n);
+            }
+        }
+        hi - lo
+    }
+
+    #[test]
+    fn friction_at_the_reference_keeps_a_one_count_jitter_out_of_the_force_demand() {
+        // at the estimate, b2·tanh(v̂/v_s) turns the differentiated count (a few tenths of a mm/s, v_s
+        // = 1 mm/s) into tens of newtons; at the reference (at rest) it adds nothing
+        let (at_reference, at_estimate) = (x3d_spread_at_rest(true), x3d_spread_at_rest(false));
+        assert!(at_estimate > 20.0, "the estimate's friction term: {at_estimate:.1} N");
+        assert!(at_reference < 0.5 * at_estimate, "{at_reference:.1} N against {at_estimate:.1} N");
+    }
+
+    #[test]
+    fn the_papers_design_takes_friction_at_the_estimate() {
+        assert!(!BacksteppingConfig::paper().friction_from_reference);
+        assert!(!BacksteppingConfig::model_based().friction_from_reference);
+        assert!(BacksteppingConfig::model_free().friction_from_reference);
     }
 }

@@ -36,8 +36,11 @@ use crate::backstepping::Mechanics;
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ObserverConfig {
-    /// ω, the observer's bandwidth (all three poles at −ω), rad/s; 0 turns the observer off.
+    /// ω, the observer's bandwidth (the position and velocity poles at −ω, and the disturbance
+    /// pole too unless `disturbance_bandwidth_rad_s` is given), rad/s; 0 turns the observer off.
     pub bandwidth_rad_s: f64,
+    /// ω_d, the disturbance pole, rad/s; absent: ω (all three poles at −ω).
+    pub disturbance_bandwidth_rad_s: Option<f64>,
     /// Largest |d̂|, N (a bound against a runaway on nonsense input; far above a real load).
     pub limit_n: f64,
     /// Longest Euler sub-step, s.
@@ -49,7 +52,13 @@ pub struct ObserverConfig {
 
 impl Default for ObserverConfig {
     fn default() -> Self {
-        Self { bandwidth_rad_s: 400.0, limit_n: 2.0e4, max_step_s: 1.0e-4, coulomb_in_model: true }
+        Self {
+            bandwidth_rad_s: 400.0,
+            disturbance_bandwidth_rad_s: None,
+            limit_n: 2.0e4,
+            max_step_s: 1.0e-4,
+            coulomb_in_model: true,
+        }
     }
 }
 
@@ -62,6 +71,15 @@ impl ObserverConfig {
     /// Whether the observer runs.
     pub fn enabled(&self) -> bool {
         self.bandwidth_rad_s > 0.0
+    }
+
+    /// (l1, l2, l3) placing the error poles at −ω, −ω, −ω_d: the characteristic polynomial
+    /// s³ + l1·s² + l2·s + l3 = (s + ω)²·(s + ω_d). A position noise reaches d̂ through l3, so a
+    /// slower ω_d lowers that noise in proportion, at the cost of a slower d̂.
+    pub fn gains(&self) -> (f64, f64, f64) {
+        let w = self.bandwidth_rad_s;
+        let wd = self.disturbance_bandwidth_rad_s.unwrap_or(w);
+        (2.0 * w + wd, w * w + 2.0 * w * wd, w * w * wd)
     }
 }
 
@@ -110,8 +128,7 @@ impl DisturbanceObserver {
         if !(x_m.is_finite() && x3_n.is_finite() && dt_s > 0.0) {
             return s; // nothing to learn from; hold
         }
-        let w = self.config.bandwidth_rad_s;
-        let (l1, l2, l3) = (3.0 * w, 3.0 * w * w, w * w * w);
+        let (l1, l2, l3) = self.config.gains();
         let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
         let h = dt_s / n;
         // the innovation at the sample instant, held over the period as the measurement is: only
@@ -122,6 +139,7 @@ impl DisturbanceObserver {
         // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.5
         // (0.4 at 1 kHz and the default ω: not there) the innovation is taken again each
         // sub-step, a lag of a few tenths of a millimetre instead of a runaway.
+        let w = self.config.bandwidth_rad_s.max(self.config.disturbance_bandwidth_rad_s.unwrap_or(0.0));
         let hold = w * dt_s <= 0.5;
         let mut e = s;
         for _ in 0..n as usize {
@@ -171,6 +189,24 @@ mod tests {
         assert!((last.d_n - load).abs() < 0.02 * load, "d̂ = {} N for a load of {load} N", last.d_n);
         // Euler at 1 ms against the plant's 0.1 ms: the estimate lags the true speed by a little
         assert!((last.v_m_s - v).abs() < 0.01 * v.abs() + 1e-3, "v̂ = {} for v = {v}", last.v_m_s);
+    }
+
+    #[test]
+    fn the_gains_place_the_poles_at_omega_omega_and_omega_d() {
+        let roots = |c: &ObserverConfig| {
+            let (l1, l2, l3) = c.gains();
+            move |s: f64| s * s * s + l1 * s * s + l2 * s + l3
+        };
+        let all = ObserverConfig::default();
+        assert_eq!(all.gains(), (1200.0, 480_000.0, 6.4e7), "3ω, 3ω², ω³");
+        let split = ObserverConfig { disturbance_bandwidth_rad_s: Some(100.0), ..ObserverConfig::default() };
+        let p = roots(&split);
+        for s in [-400.0, -100.0] {
+            assert!(p(s).abs() < 1e-9 * 6.4e7, "p({s}) = {}", p(s));
+        }
+        // the double root at −ω: the derivative vanishes there too
+        let (l1, l2, _) = split.gains();
+        assert!((3.0 * 400.0f64.powi(2) - 2.0 * l1 * 400.0 + l2).abs() < 1e-6);
     }
 
     #[test]

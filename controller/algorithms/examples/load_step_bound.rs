@@ -1,0 +1,115 @@
+//! How small the deviation of an unknown load step can be at all: the physics bound behind the
+//! README's load-step rows ("Holding off the nominal case").
+//!
+//! For each named load-step case of `scenarios/robustness.toml` this runs the proposed controller,
+//! replays its commands on the same plant up to the step (checked to reproduce the run's positions
+//! bit for bit), and from `r` periods after the step on holds the pump at full command toward the
+//! load instead, until the error has come back through zero. Full command is the largest force
+//! rate the pump can give at every instant (ẋ3 = f3 + g3·u with g3 > 0), so to the extent that more
+//! flow always means more force, no command within the limit holds the piston closer: the peak
+//! |x_d − x| of that episode is a lower bound for any controller that starts reacting `r` periods
+//! after the step. `r = 0` knows the step the moment it happens; `r = 1` is the first command that
+//! can have seen it (the sample at the step's own instant shows the piston not yet moved).
+//!
+//!     cargo run --release -p ehps-algorithms --example load_step_bound
+
+use std::error::Error;
+use std::path::{Path, PathBuf};
+
+use ehps_algorithms::study::{run, StudyRow, StudySetup};
+use ehps_algorithms::sweep::{SweepOptions, SweepPlan};
+use ehps_algorithms::sweep::spec::ResolvedCase;
+use ehps_plant_model::{Model, Plant, DEFAULT_STEP_S};
+use ehps_protocol::AlgorithmId;
+
+const CASES: [&str; 2] = ["load-step+2kN", "load-step-2kN"];
+/// How long after the step an episode may last before it counts as not recovered, s.
+const EPISODE_S: f64 = 0.3;
+
+fn main() -> Result<(), Box<dyn Error>> {
+    let dir: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios");
+    let spec = std::fs::read_to_string(dir.join("robustness.toml"))?;
+    let options = SweepOptions { cases: true, algorithms: vec![AlgorithmId::Proposed], ..SweepOptions::default() };
+    let mut load = |p: &Path| std::fs::read_to_string(dir.join(p)).map_err(|e| e.to_string());
+    let plan = SweepPlan::new(&spec, &options, &mut load)?;
+    println!("| case | proposed: max|e| after the step [mm] | bound, r = 0 | r = 1 | r = 2 | r = 3 |");
+    println!("|---|---|---|---|---|---|");
+    for name in CASES {
+        let case = plan.cases.iter().find(|c| c.name == name).ok_or(format!("no case {name}"))?;
+        let line = bound_row(name, case)?;
+        println!("{line}");
+    }
+    Ok(())
+}
+
+fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> {
+    let setup: &StudySetup = &case.setup;
+    let scenario = &setup.scenario;
+    let mut rows: Vec<StudyRow> = Vec::new();
+    run(AlgorithmId::Proposed, setup, |r| rows.push(*r), |_| {})?;
+    let per_period = scenario.plant_steps_per_period()?;
+    let dt = per_period as f64 * DEFAULT_STEP_S;
+    let f_ext = setup.plant.f_ext_n;
+    let load_before = scenario.load.at(0.0, f_ext);
+    // the first period in which the load differs from its initial value
+    let k_step = (0..rows.len())
+        .find(|&k| (0..per_period).any(|i| scenario.load.at(k as f64 * dt + i as f64 * DEFAULT_STEP_S, f_ext) != load_before))
+        .ok_or(format!("{name}: no load step"))?;
+    let window = (EPISODE_S / dt) as usize;
+    let proposed = rows[k_step..(k_step + window).min(rows.len())].iter().map(|r| r.e_m.abs()).fold(0.0, f64::max);
+    let u_max = setup.controllers.proposed.backstepping.gains.u_max;
+    let mut cells = vec![format!("{:.2}", proposed * 1e3)];
+    for react in 0..=3 {
+        let best = [u_max, -u_max]
+            .into_iter()
+            .map(|u_hold| episode(setup, &rows, k_step, react, u_hold, window))
+            .collect::<Result<Vec<_>, _>>()?
+            .into_iter()
+            .fold(f64::INFINITY, f64::min);
+        cells.push(format!("{:.2}", best * 1e3));
+    }
+    Ok(format!("| `{name}` | {} |", cells.join(" | ")))
+}
+
+/// The peak |e| from the step until e has come back through zero, with the run's own commands
+/// until `react` periods after the step and `u_hold` from then on (infinite if it never does).
+fn episode(
+    setup: &StudySetup,
+    rows: &[StudyRow],
+    k_step: usize,
+    react: usize,
+    u_hold: f64,
+    window: usize,
+) -> Result<f64, Box<dyn Error>> {
+    let scenario = &setup.scenario;
+    let per_period = scenario.plant_steps_per_period()?;
+    let dt = per_period as f64 * DEFAULT_STEP_S;
+    let mut plant = Plant::new(Model::new(setup.plant.clone())?);
+    let delay = scenario.delay_periods as usize;
+    let mut in_flight = std::collections::VecDeque::from(vec![0.0; delay]);
+    let mut peak: f64 = 0.0;
+    let mut direction = 0.0;
+    for (k, row) in rows.iter().enumerate().take(k_step + window) {
+        let t = k as f64 * dt;
+        let x = plant.state().x_m;
+        if k <= k_step && x != row.x_m {
+            return Err(format!("the replay left the run at period {k}: {x} m against {} m", row.x_m).into());
+        }
+        let e = scenario.reference.at(t).x_m - x;
+        if k >= k_step {
+            if direction == 0.0 && e.abs() > 1e-6 + rows[k_step].e_m.abs() {
+                direction = e.signum();
+            }
+            if k > k_step + react && direction != 0.0 && e * direction <= 0.0 {
+                return Ok(peak);
+            }
+            peak = peak.max(e.abs());
+        }
+        in_flight.push_back(if k < k_step + react { row.u_v } else { u_hold });
+        let applied = in_flight.pop_front().unwrap_or(0.0);
+        for i in 0..per_period {
+            plant.step(applied, scenario.load.at(t + i as f64 * DEFAULT_STEP_S, setup.plant.f_ext_n), DEFAULT_STEP_S);
+        }
+    }
+    Ok(f64::INFINITY)
+}
