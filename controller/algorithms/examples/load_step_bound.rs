@@ -17,8 +17,8 @@ use std::error::Error;
 use std::path::{Path, PathBuf};
 
 use ehps_algorithms::study::{run, StudyRow, StudySetup};
-use ehps_algorithms::sweep::{SweepOptions, SweepPlan};
 use ehps_algorithms::sweep::spec::ResolvedCase;
+use ehps_algorithms::sweep::{SweepOptions, SweepPlan};
 use ehps_plant_model::{Model, Plant, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 
@@ -53,7 +53,9 @@ fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> 
     let load_before = scenario.load.at(0.0, f_ext);
     // the first period in which the load differs from its initial value
     let k_step = (0..rows.len())
-        .find(|&k| (0..per_period).any(|i| scenario.load.at(k as f64 * dt + i as f64 * DEFAULT_STEP_S, f_ext) != load_before))
+        .find(|&k| {
+            (0..per_period).any(|i| scenario.load.at(k as f64 * dt + i as f64 * DEFAULT_STEP_S, f_ext) != load_before)
+        })
         .ok_or(format!("{name}: no load step"))?;
     let window = (EPISODE_S / dt) as usize;
     let proposed = rows[k_step..(k_step + window).min(rows.len())].iter().map(|r| r.e_m.abs()).fold(0.0, f64::max);

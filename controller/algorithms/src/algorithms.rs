@@ -22,6 +22,14 @@ pub struct ProposedConfig {
     pub rbf: RbfConfig,
 }
 
+impl ProposedConfig {
+    /// The proposed design exactly as the paper gives it (none of the additions of the README's
+    /// "Holding off the nominal case").
+    pub fn paper() -> Self {
+        Self { backstepping: BacksteppingConfig::paper(), rbf: RbfConfig::paper() }
+    }
+}
+
 /// Settings of every algorithm (a `--gains` TOML file overrides any of them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -100,6 +108,7 @@ impl ControllerConfig {
                 rule: "needs 0 < g3_min < g3_max and positive g3_scale, force_scale_n, width",
             });
         }
+        crate::error::require_non_negative("proposed.rbf", &[("error_limit_n", r.error_limit_n)])?;
         Ok(())
     }
 }

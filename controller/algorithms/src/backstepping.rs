@@ -565,7 +565,8 @@ mod tests {
     /// The spread of x3d over a second of a piston at rest on its reference, the position read
     /// toggling by one count (1 µm) each period, as a quantised sensor at rest does.
     fn x3d_spread_at_rest(friction_from_reference: bool) -> f64 {
-        let config = BacksteppingConfig { friction_from_reference, gain_scheduling: false, ..BacksteppingConfig::model_free() };
+        let config =
+            BacksteppingConfig { friction_from_reference, gain_scheduling: false, ..BacksteppingConfig::model_free() };
         let mechanics = Mechanics::nominal(&PlantParams::default());
         let mut c = BsmRbf::new(&config, mechanics, RbfApproximator::new(RbfConfig::default()), 1);
         let reference = Reference { x_m: 0.25, ..Reference::default() };

@@ -54,6 +54,14 @@ pub struct RbfConfig {
     pub force_scale_n: f64,
     /// u enters eq. 27 as u/u_scale, V.
     pub u_scale_v: f64,
+    /// The laws learn from e3 clamped to ±this, N (not in the paper; 0 is the paper's laws).
+    /// Why: the laws are a fast integral of e3, and an e3 of kilonewtons is not a hydraulic model
+    /// error but a mechanical surprise (a load step) that the inner loop has not yet answered.
+    /// Learned at full rate, an unknown 2 kN step wound f̂3 from −3·10⁴ to −2.9·10⁵ N/s within
+    /// 15 ms and the command to +10 V, the wrong way, while the load pulled the piston out
+    /// (2.96 mm; 1.16 mm with the limit at 200 N, case load-step-2kN). Errors within the limit,
+    /// which is what tracking leaves, are learned as before.
+    pub error_limit_n: f64,
 }
 
 impl Default for RbfConfig {
@@ -74,7 +82,15 @@ impl Default for RbfConfig {
             g3_max: 1.5e5,
             force_scale_n: 0.25,
             u_scale_v: 10.0,
+            error_limit_n: 200.0,
         }
+    }
+}
+
+impl RbfConfig {
+    /// The paper's laws: e3 learned whatever its size.
+    pub fn paper() -> Self {
+        Self { error_limit_n: 0.0, ..Self::default() }
     }
 }
 
@@ -135,6 +151,7 @@ impl RbfApproximator {
     /// of the last estimate; then the projection of Ŵ_g.
     pub fn adapt(&mut self, e3_n: f64, u_v: f64, dt_s: f64) {
         let c = &self.config;
+        let e3_n = if c.error_limit_n > 0.0 { e3_n.clamp(-c.error_limit_n, c.error_limit_n) } else { e3_n };
         let e = e3_n / c.force_scale_n;
         let u = u_v / c.u_scale_v;
         let (g_lo, g_hi) = (c.g3_min / c.g3_scale, c.g3_max / c.g3_scale);
@@ -193,6 +210,24 @@ mod tests {
         rms(0.0, 30.0, &mut a, true);
         let after = rms(30.0, 40.0, &mut a, true);
         assert!(after < 0.2 * before, "rms f3 error {before:.0} -> {after:.0} N/s");
+    }
+
+    #[test]
+    fn an_error_beyond_the_limit_is_learned_as_the_limit() {
+        let learn = |config: RbfConfig, e3_n: f64| {
+            let mut a = RbfApproximator::new(config);
+            a.estimate(0.25, 0.0);
+            a.adapt(e3_n, 1.0, 1e-3);
+            a.estimate(0.25, 0.0)
+        };
+        let limited = RbfConfig::default();
+        assert_eq!(learn(limited.clone(), 5.0e3), learn(limited.clone(), limited.error_limit_n));
+        assert_eq!(
+            learn(limited.clone(), -50.0),
+            learn(RbfConfig::paper(), -50.0),
+            "within the limit: the paper's law"
+        );
+        assert!(learn(RbfConfig::paper(), 5.0e3).0 > 2.0 * learn(limited, 5.0e3).0, "the paper's law learns all of it");
     }
 
     #[test]

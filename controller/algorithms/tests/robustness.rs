@@ -1,7 +1,7 @@
 //! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
 //! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
 //! once settled (and, on the steps, in overshoot and settling time), and its settled error within
-//! 1 mm, except on the two cases the README's "Holding off the nominal case" names, which are held
+//! 1 mm, except on the one case the README's "Holding off the nominal case" names, which are held
 //! at what they measure now (with 25 % room for the seeds' and the platforms' spread).
 #![allow(clippy::unwrap_used)]
 
@@ -14,9 +14,9 @@ use ehps_protocol::AlgorithmId;
 const MM: f64 = 1e-3;
 
 /// Settled error of the cases the README names as not yet within 1 mm: (case, measured, mm).
-/// The load steps: 2.5–4.4 times the least deviation full pump command could hold
-/// (`examples/load_step_bound.rs`: 0.60 and 0.68 mm, reacting one period after the step).
-const NOT_YET_WITHIN_1_MM: [(&str, f64); 2] = [("load-step+2kN", 1.48), ("load-step-2kN", 2.96)];
+/// The load step that pulls: 1.7 times the least deviation full pump command could hold
+/// (`examples/load_step_bound.rs`: 0.68 mm, reacting one period after the step).
+const NOT_YET_WITHIN_1_MM: [(&str, f64); 1] = [("load-step-2kN", 1.16)];
 
 fn scenarios() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios")

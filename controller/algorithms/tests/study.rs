@@ -152,7 +152,7 @@ fn an_unknown_load_step_is_rejected_by_the_load_estimate() {
         // load leaves millimetres
         let mut paper = s.clone();
         paper.controllers.bsmc.gains.gamma_load = 0.0;
-        paper.controllers.proposed.backstepping = ehps_algorithms::backstepping::BacksteppingConfig::paper();
+        paper.controllers.proposed = ehps_algorithms::ProposedConfig::paper();
         let mut late_paper = 0.0f64;
         run(
             a,
