@@ -1,15 +1,19 @@
-//! How small the deviation of an unknown load step can be at all: the physics bound behind the
-//! README's load-step rows ("Holding off the nominal case").
+//! How small the deviation of an unknown load step can be at all, from where the controller was
+//! when the step came: the bound behind the README's load-step rows ("Holding off the nominal
+//! case").
 //!
 //! For each named load-step case of `scenarios/robustness.toml` this runs the proposed controller,
 //! replays its commands on the same plant up to the step (checked to reproduce the run's positions
 //! bit for bit), and from `r` periods after the step on holds the pump at full command toward the
 //! load instead, until the error has come back through zero. Full command is the largest force
-//! rate the pump can give at every instant (ẋ3 = f3 + g3·u with g3 > 0), so to the extent that more
-//! flow always means more force, no command within the limit holds the piston closer: the peak
-//! |x_d − x| of that episode is a lower bound for any controller that starts reacting `r` periods
-//! after the step. `r = 0` knows the step the moment it happens; `r = 1` is the first command that
-//! can have seen it (the sample at the step's own instant shows the piston not yet moved).
+//! rate the pump can give at every instant (ẋ3 = f3 + g3·u with g3 > 0). That no command within
+//! the limit holds the piston closer is a comparison argument: it holds for the linearised
+//! cylinder while the response of position to pump flow is still of one sign, about half a
+//! hydraulic period, π·sqrt(m/k_h) ≈ 16 ms with k_h ≈ 2·10⁶ N/m, and only approximately through
+//! the valves. So the example prints when the peak comes. Under that argument the peak |x_d − x| is
+//! a lower bound for any controller in the same state at the step that starts reacting `r` periods
+//! after it. `r = 0` knows the step the moment it happens; `r = 1` is the first command that can
+//! have seen it (the sample at the step's own instant shows the piston not yet moved).
 //!
 //!     cargo run --release -p ehps-algorithms --example load_step_bound
 
@@ -32,8 +36,8 @@ fn main() -> Result<(), Box<dyn Error>> {
     let options = SweepOptions { cases: true, algorithms: vec![AlgorithmId::Proposed], ..SweepOptions::default() };
     let mut load = |p: &Path| std::fs::read_to_string(dir.join(p)).map_err(|e| e.to_string());
     let plan = SweepPlan::new(&spec, &options, &mut load)?;
-    println!("| case | proposed: max|e| after the step [mm] | bound, r = 0 | r = 1 | r = 2 | r = 3 |");
-    println!("|---|---|---|---|---|---|");
+    println!("| case | proposed: max|e| after the step [mm] | bound, r = 0 | r = 1 | r = 2 | r = 3 | (peak, ms after the step) |");
+    println!("|---|---|---|---|---|---|---|");
     for name in CASES {
         let case = plan.cases.iter().find(|c| c.name == name).ok_or(format!("no case {name}"))?;
         let line = bound_row(name, case)?;
@@ -61,20 +65,24 @@ fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> 
     let proposed = rows[k_step..(k_step + window).min(rows.len())].iter().map(|r| r.e_m.abs()).fold(0.0, f64::max);
     let u_max = setup.controllers.proposed.backstepping.gains.u_max;
     let mut cells = vec![format!("{:.2}", proposed * 1e3)];
+    let mut peaks_ms = Vec::new();
     for react in 0..=3 {
-        let best = [u_max, -u_max]
-            .into_iter()
-            .map(|u_hold| episode(setup, &rows, k_step, react, u_hold, window))
-            .collect::<Result<Vec<_>, _>>()?
-            .into_iter()
-            .fold(f64::INFINITY, f64::min);
-        cells.push(format!("{:.2}", best * 1e3));
+        let mut best = (f64::INFINITY, f64::NAN);
+        for u_hold in [u_max, -u_max] {
+            let (peak, k_peak) = episode(setup, &rows, k_step, react, u_hold, window)?;
+            if peak < best.0 {
+                best = (peak, (k_peak - k_step as f64) * dt * 1e3);
+            }
+        }
+        cells.push(format!("{:.2}", best.0 * 1e3));
+        peaks_ms.push(format!("{:.0}", best.1));
     }
-    Ok(format!("| `{name}` | {} |", cells.join(" | ")))
+    Ok(format!("| `{name}` | {} | {} |", cells.join(" | "), peaks_ms.join(", ")))
 }
 
 /// The peak |e| from the step until e has come back through zero, with the run's own commands
-/// until `react` periods after the step and `u_hold` from then on (infinite if it never does).
+/// until `react` periods after the step and `u_hold` from then on (infinite if it never does),
+/// and the period it came in.
 fn episode(
     setup: &StudySetup,
     rows: &[StudyRow],
@@ -82,7 +90,7 @@ fn episode(
     react: usize,
     u_hold: f64,
     window: usize,
-) -> Result<f64, Box<dyn Error>> {
+) -> Result<(f64, f64), Box<dyn Error>> {
     let scenario = &setup.scenario;
     let per_period = scenario.plant_steps_per_period()?;
     let dt = per_period as f64 * DEFAULT_STEP_S;
@@ -90,6 +98,7 @@ fn episode(
     let delay = scenario.delay_periods as usize;
     let mut in_flight = std::collections::VecDeque::from(vec![0.0; delay]);
     let mut peak: f64 = 0.0;
+    let mut k_peak = f64::NAN;
     let mut direction = 0.0;
     for (k, row) in rows.iter().enumerate().take(k_step + window) {
         let t = k as f64 * dt;
@@ -103,9 +112,12 @@ fn episode(
                 direction = e.signum();
             }
             if k > k_step + react && direction != 0.0 && e * direction <= 0.0 {
-                return Ok(peak);
+                return Ok((peak, k_peak));
             }
-            peak = peak.max(e.abs());
+            if e.abs() > peak {
+                peak = e.abs();
+                k_peak = k as f64;
+            }
         }
         in_flight.push_back(if k < k_step + react { row.u_v } else { u_hold });
         let applied = in_flight.pop_front().unwrap_or(0.0);
@@ -113,5 +125,5 @@ fn episode(
             plant.step(applied, scenario.load.at(t + i as f64 * DEFAULT_STEP_S, setup.plant.f_ext_n), DEFAULT_STEP_S);
         }
     }
-    Ok(f64::INFINITY)
+    Ok((f64::INFINITY, f64::NAN))
 }

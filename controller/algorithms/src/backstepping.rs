@@ -22,7 +22,9 @@
 //! known; an unknown constant load then leaves a steady position error that no other term removes
 //! (a 1 kN load step costs the Table 2 design about 20 mm). With V = s²/2 + F̃²/(2·γ_F·m) the law
 //! dF̂/dt = −γ_F·s cancels the load's term in dV/dt, and x3d uses f2 with F̂ in place of F_ext.
-//! `gamma_load = 0` gives the paper's design exactly.
+//! `gamma_load = 0` turns it off. The other additions (an observer of the mechanics, the friction
+//! at the reference velocity, a reference shaper, and the RBF laws' learning limit) are listed in
+//! the README's "Holding off the nominal case"; `ProposedConfig::paper()` turns them all off.
 
 use ehps_plant_model::{Model, PlantParams};
 use ehps_protocol::GainPair;
@@ -241,7 +243,9 @@ impl BacksteppingConfig {
         }
     }
 
-    /// The proposed design exactly as the paper gives it: no load estimate, no observer.
+    /// The backstepping side of the proposed design as the paper gives it: no load estimate, no
+    /// observer, no shaper, friction at the estimate (the RBF side is [`crate::rbf::RbfConfig::paper`];
+    /// both together: [`crate::ProposedConfig::paper`]).
     pub fn paper() -> Self {
         let mut c = Self::model_free();
         c.gains.gamma_load = 0.0;
@@ -592,9 +596,12 @@ mod tests {
     }
 
     #[test]
-    fn the_papers_design_takes_friction_at_the_estimate() {
-        assert!(!BacksteppingConfig::paper().friction_from_reference);
-        assert!(!BacksteppingConfig::model_based().friction_from_reference);
-        assert!(BacksteppingConfig::model_free().friction_from_reference);
+    fn the_shipped_paper_design_gains_file_is_the_papers_design() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/proposed-paper-design.toml");
+        let config = crate::ControllerConfig::from_toml(&std::fs::read_to_string(path).unwrap()).unwrap();
+        assert_eq!(config.proposed, crate::ProposedConfig::paper());
+        assert_ne!(crate::ProposedConfig::default(), crate::ProposedConfig::paper());
+        // the model-based BSMC is the paper's too: friction at the estimate
+        assert!(!config.bsmc.friction_from_reference);
     }
 }

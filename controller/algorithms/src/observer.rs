@@ -1,8 +1,8 @@
 //! An extended-state observer of the cylinder's mechanics: from the measured position and the
 //! measured load force x3 = p1·A1 − p2·A2 it estimates position, velocity and the lumped force
 //! the nominal mechanics do not explain (an unknown load, friction other than the data sheet's,
-//! a different mass's share of the acceleration). Not in the paper; see the README's "Control that
-//! holds off the nominal case".
+//! a different mass's share of the acceleration). Not in the paper; see the README's "Holding off
+//! the nominal case".
 //!
 //! Why: the paper's f2 = −(b1·v + b2·tanh(v/v_s) + F_ext)/m takes the mechanics as known. Where
 //! they are not, the backstepping's virtual force x3d is wrong by exactly the unexplained force,
@@ -20,7 +20,8 @@
 //! ```
 //!
 //! corrected by the position error ε = x − x̂ with gains that put all three observer poles at
-//! −ω (l1 = 3ω, l2 = 3ω², l3 = ω³, as Gao's bandwidth parameterisation of ADRC does), integrated
+//! −ω (l1 = 3ω, l2 = 3ω², l3 = ω³, as Gao's bandwidth parameterisation of ADRC does; or, with
+//! `disturbance_bandwidth_rad_s`, two at −ω and the disturbance's at −ω_d), integrated
 //! by explicit Euler in sub-steps of at most `max_step_s`, the innovation ε taken at the sample
 //! and held over the period with the measurements. The sub-steps are for the friction term, not for ω: near v = 0 the nominal Coulomb
 //! term b2·tanh(v/v_s)/m has a slope of b2/(v_s·m) ≈ 5000 1/s, and one Euler step of 1 ms across
@@ -137,7 +138,8 @@ impl DisturbanceObserver {
         let eps = x_m - s.x_m;
         // A long period (a stalled bus loop measures dt, and stalls of several ms are seen)
         // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.5
-        // (0.4 at 1 kHz and the default ω: not there) the innovation is taken again each
+        // (ω the faster of ω and ω_d; 0.4 at 1 kHz and the default ω: not there, but any ω above
+        // 500 rad/s is past it at 1 kHz in normal running) the innovation is taken again each
         // sub-step, a lag of a few tenths of a millimetre instead of a runaway.
         let w = self.config.bandwidth_rad_s.max(self.config.disturbance_bandwidth_rad_s.unwrap_or(0.0));
         let hold = w * dt_s <= 0.5;

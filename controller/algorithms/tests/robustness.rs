@@ -15,7 +15,7 @@ const MM: f64 = 1e-3;
 
 /// Settled error of the cases the README names as not yet within 1 mm: (case, measured, mm).
 /// The load step that pulls: 1.7 times the least deviation full pump command could hold
-/// (`examples/load_step_bound.rs`: 0.68 mm, reacting one period after the step).
+/// (`examples/load_step_bound.rs`: 0.67 mm, reacting one period after the step).
 const NOT_YET_WITHIN_1_MM: [(&str, f64); 1] = [("load-step-2kN", 1.16)];
 
 fn scenarios() -> PathBuf {
