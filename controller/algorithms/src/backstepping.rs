@@ -604,4 +604,14 @@ mod tests {
         // the model-based BSMC is the paper's too: friction at the estimate
         assert!(!config.bsmc.friction_from_reference);
     }
+
+    #[test]
+    fn a_bad_learning_limit_or_disturbance_pole_is_refused_by_name() {
+        let refused = |text: &str| crate::ControllerConfig::from_toml(text).unwrap_err().to_string();
+        let e = refused("[proposed.rbf]\nerror_limit_n = -1.0\n");
+        assert!(e.contains("error_limit_n"), "{e}");
+        let e = refused("[proposed.backstepping.disturbance_observer]\ndisturbance_bandwidth_rad_s = 0.0\n");
+        assert!(e.contains("disturbance_bandwidth_rad_s") && e.contains("> 0"), "{e}");
+        assert!(crate::ControllerConfig::from_toml("[proposed.rbf]\nerror_limit_n = 0.0\n").is_ok());
+    }
 }
