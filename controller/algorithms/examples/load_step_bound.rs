@@ -20,10 +20,10 @@
 use std::error::Error;
 use std::path::{Path, PathBuf};
 
-use ehps_algorithms::study::{run, StudyRow, StudySetup};
+use ehps_algorithms::study::{run, PlantLeg, StudyRow, StudySetup};
 use ehps_algorithms::sweep::spec::ResolvedCase;
 use ehps_algorithms::sweep::{SweepOptions, SweepPlan};
-use ehps_plant_model::{Model, Plant, DEFAULT_STEP_S};
+use ehps_plant_model::DEFAULT_STEP_S;
 use ehps_protocol::AlgorithmId;
 
 const CASES: [&str; 2] = ["load-step+2kN", "load-step-2kN"];
@@ -48,18 +48,15 @@ fn main() -> Result<(), Box<dyn Error>> {
 
 fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> {
     let setup: &StudySetup = &case.setup;
-    let scenario = &setup.scenario;
     let mut rows: Vec<StudyRow> = Vec::new();
     run(AlgorithmId::Proposed, setup, |r| rows.push(*r), |_| {})?;
-    let per_period = scenario.plant_steps_per_period()?;
-    let dt = per_period as f64 * DEFAULT_STEP_S;
-    let f_ext = setup.plant.f_ext_n;
-    let load_before = scenario.load.at(0.0, f_ext);
+    let leg = PlantLeg::new(setup)?;
+    let dt = leg.period_s();
+    let per_period = setup.scenario.plant_steps_per_period()?;
+    let load_before = leg.load_n(0.0);
     // the first period in which the load differs from its initial value
     let k_step = (0..rows.len())
-        .find(|&k| {
-            (0..per_period).any(|i| scenario.load.at(k as f64 * dt + i as f64 * DEFAULT_STEP_S, f_ext) != load_before)
-        })
+        .find(|&k| (0..per_period).any(|i| leg.load_n(k as f64 * dt + i as f64 * DEFAULT_STEP_S) != load_before))
         .ok_or(format!("{name}: no load step"))?;
     let window = (EPISODE_S / dt) as usize;
     let proposed = rows[k_step..(k_step + window).min(rows.len())].iter().map(|r| r.e_m.abs()).fold(0.0, f64::max);
@@ -71,7 +68,7 @@ fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> 
         for u_hold in [u_max, -u_max] {
             let (peak, k_peak) = episode(setup, &rows, k_step, react, u_hold, window)?;
             if peak < best.0 {
-                best = (peak, (k_peak - k_step as f64) * dt * 1e3);
+                best = (peak, (k_peak - k_step) as f64 * dt * 1e3);
             }
         }
         cells.push(format!("{:.2}", best.0 * 1e3));
@@ -90,23 +87,18 @@ fn episode(
     react: usize,
     u_hold: f64,
     window: usize,
-) -> Result<(f64, f64), Box<dyn Error>> {
-    let scenario = &setup.scenario;
-    let per_period = scenario.plant_steps_per_period()?;
-    let dt = per_period as f64 * DEFAULT_STEP_S;
-    let mut plant = Plant::new(Model::new(setup.plant.clone())?);
-    let delay = scenario.delay_periods as usize;
-    let mut in_flight = std::collections::VecDeque::from(vec![0.0; delay]);
-    let mut peak: f64 = 0.0;
-    let mut k_peak = f64::NAN;
+) -> Result<(f64, usize), Box<dyn Error>> {
+    let mut leg = PlantLeg::new(setup)?;
+    let dt = leg.period_s();
+    let (mut peak, mut k_peak): (f64, usize) = (0.0, k_step);
     let mut direction = 0.0;
     for (k, row) in rows.iter().enumerate().take(k_step + window) {
         let t = k as f64 * dt;
-        let x = plant.state().x_m;
+        let x = leg.state().x_m;
         if k <= k_step && x != row.x_m {
             return Err(format!("the replay left the run at period {k}: {x} m against {} m", row.x_m).into());
         }
-        let e = scenario.reference.at(t).x_m - x;
+        let e = setup.scenario.reference.at(t).x_m - x;
         if k >= k_step {
             if direction == 0.0 && e.abs() > 1e-6 + rows[k_step].e_m.abs() {
                 direction = e.signum();
@@ -115,15 +107,10 @@ fn episode(
                 return Ok((peak, k_peak));
             }
             if e.abs() > peak {
-                peak = e.abs();
-                k_peak = k as f64;
+                (peak, k_peak) = (e.abs(), k);
             }
         }
-        in_flight.push_back(if k < k_step + react { row.u_v } else { u_hold });
-        let applied = in_flight.pop_front().unwrap_or(0.0);
-        for i in 0..per_period {
-            plant.step(applied, scenario.load.at(t + i as f64 * DEFAULT_STEP_S, setup.plant.f_ext_n), DEFAULT_STEP_S);
-        }
+        leg.advance(t, if k < k_step + react { row.u_v } else { u_hold });
     }
-    Ok((f64::INFINITY, f64::NAN))
+    Ok((f64::INFINITY, k_peak))
 }

@@ -78,9 +78,13 @@ impl ObserverConfig {
     /// s³ + l1·s² + l2·s + l3 = (s + ω)²·(s + ω_d). A position noise reaches d̂ through l3, so a
     /// slower ω_d lowers that noise in proportion, at the cost of a slower d̂.
     pub fn gains(&self) -> (f64, f64, f64) {
-        let w = self.bandwidth_rad_s;
-        let wd = self.disturbance_bandwidth_rad_s.unwrap_or(w);
+        let (w, wd) = (self.bandwidth_rad_s, self.disturbance_pole_rad_s());
         (2.0 * w + wd, w * w + 2.0 * w * wd, w * w * wd)
+    }
+
+    /// ω_d: `disturbance_bandwidth_rad_s`, or ω when it is not given.
+    pub fn disturbance_pole_rad_s(&self) -> f64 {
+        self.disturbance_bandwidth_rad_s.unwrap_or(self.bandwidth_rad_s)
     }
 }
 
@@ -141,8 +145,8 @@ impl DisturbanceObserver {
         // (ω the faster of ω and ω_d; 0.4 at 1 kHz and the default ω: not there, but any ω above
         // 500 rad/s is past it at 1 kHz in normal running) the innovation is taken again each
         // sub-step, a lag of a few tenths of a millimetre instead of a runaway.
-        let w = self.config.bandwidth_rad_s.max(self.config.disturbance_bandwidth_rad_s.unwrap_or(0.0));
-        let hold = w * dt_s <= 0.5;
+        let fastest_pole = self.config.bandwidth_rad_s.max(self.config.disturbance_pole_rad_s());
+        let hold = fastest_pole * dt_s <= 0.5;
         let mut e = s;
         for _ in 0..n as usize {
             let eps = if hold { eps } else { x_m - e.x_m };

@@ -4,7 +4,7 @@
 //! RMS and max errors, and for a reference of steps the overshoot and settling time of each.
 //! No bus in between, no clock read: the binary measures wall time.
 
-use ehps_plant_model::{Model, Plant, PlantParams, SensorModel, DEFAULT_STEP_S};
+use ehps_plant_model::{Model, Plant, PlantParams, PlantState, SensorModel, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
 
@@ -240,6 +240,61 @@ impl StudySetup {
     }
 }
 
+/// The plant side of a run: the simulated plant, the commands on their way to it (the scenario's
+/// `delay_periods`) and the load, advanced one control period at a time. [`run`] drives it with a
+/// controller; anything that replays or replaces a run's commands drives it the same way.
+#[derive(Debug, Clone)]
+pub struct PlantLeg<'a> {
+    scenario: &'a Scenario,
+    plant: Plant,
+    f_ext_plant_n: f64,
+    per_period: usize,
+    // The commands on their way to the plant, oldest first: `delay_periods` zeros to start with,
+    // so the plant holds 0 V until the first command arrives. Allocated once, before the loop.
+    in_flight: std::collections::VecDeque<f64>,
+}
+
+impl<'a> PlantLeg<'a> {
+    /// The setup's plant at its initial state, nothing yet sent; the plant and the scenario are
+    /// checked first (the delay before its queue is allocated).
+    pub fn new(setup: &'a StudySetup) -> Result<Self, ControlError> {
+        let scenario = &setup.scenario;
+        let model = Model::new(setup.plant.clone()).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
+        scenario.validate(setup.plant.l_m)?;
+        let per_period = scenario.plant_steps_per_period()?;
+        let delay = scenario.delay_periods as usize;
+        let mut in_flight = std::collections::VecDeque::with_capacity(delay + 1);
+        in_flight.extend(std::iter::repeat_n(0.0, delay));
+        Ok(Self { scenario, plant: Plant::new(model), f_ext_plant_n: setup.plant.f_ext_n, per_period, in_flight })
+    }
+
+    /// The control period, s.
+    pub fn period_s(&self) -> f64 {
+        self.per_period as f64 * DEFAULT_STEP_S
+    }
+
+    /// The plant's true state.
+    pub fn state(&self) -> PlantState {
+        self.plant.state()
+    }
+
+    /// The load on the plant at `t_s`, N.
+    pub fn load_n(&self, t_s: f64) -> f64 {
+        self.scenario.load.at(t_s, self.f_ext_plant_n)
+    }
+
+    /// Sends `u_v` at the period starting at `t_s` and advances the plant over that period with
+    /// the command that arrives now.
+    pub fn advance(&mut self, t_s: f64, u_v: f64) {
+        self.in_flight.push_back(u_v);
+        let applied = self.in_flight.pop_front().unwrap_or(u_v);
+        for i in 0..self.per_period {
+            let f_ext = self.load_n(t_s + i as f64 * DEFAULT_STEP_S);
+            self.plant.step(applied, f_ext, DEFAULT_STEP_S);
+        }
+    }
+}
+
 /// Runs one algorithm through the scenario. `on_row` sees every control step; `on_progress` gets
 /// the fraction done about a hundred times.
 pub fn run(
@@ -249,22 +304,13 @@ pub fn run(
     mut on_progress: impl FnMut(f64),
 ) -> Result<Metrics, ControlError> {
     let scenario = &setup.scenario;
-    let model = Model::new(setup.plant.clone()).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
-    scenario.validate(setup.plant.l_m)?;
-    let per_period = scenario.plant_steps_per_period()?;
-    let dt = per_period as f64 * DEFAULT_STEP_S;
+    let mut plant = PlantLeg::new(setup)?;
+    let dt = plant.period_s();
     let steps = (scenario.duration_s / dt).round() as u64;
-    let mut plant = Plant::new(model);
     let mut sensors = SensorModel::new(scenario.sensors.clone()).map_err(|e| ControlError::Scenario(e.to_string()))?;
     let mut controller = AnyController::new(algorithm, &setup.controllers, &setup.nominal, scenario.seed)?;
-    let f_ext_plant = setup.plant.f_ext_n;
     let mut acc = MetricsAccumulator::default();
     let mut step_acc = StepAccumulator::new(&scenario.reference, dt);
-    // The commands on their way to the plant, oldest first: `delay_periods` zeros to start with,
-    // so the plant holds 0 V until the first command arrives. Allocated once, before the loop.
-    let delay = scenario.delay_periods as usize;
-    let mut in_flight = std::collections::VecDeque::with_capacity(delay + 1);
-    in_flight.extend(std::iter::repeat_n(0.0, delay));
     let report_every = (steps / 100).max(1);
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -278,12 +324,7 @@ pub fn run(
         acc.add(t, e, u, dt);
         step_acc.add(t, reference.x_m, truth.x_m);
         on_row(&StudyRow { t_s: t, x_d_m: reference.x_m, x_m: truth.x_m, e_m: e, u_v: u, output });
-        in_flight.push_back(u);
-        let applied = in_flight.pop_front().unwrap_or(u);
-        for i in 0..per_period {
-            let f_ext = scenario.load.at(t + i as f64 * DEFAULT_STEP_S, f_ext_plant);
-            plant.step(applied, f_ext, DEFAULT_STEP_S);
-        }
+        plant.advance(t, u);
         if k % report_every == 0 {
             on_progress(k as f64 / steps as f64);
         }

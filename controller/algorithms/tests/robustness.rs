@@ -1,8 +1,8 @@
 //! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
 //! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
 //! once settled (and, on the steps, in overshoot and settling time), and its settled error within
-//! 1 mm, except on the one case the README's "Holding off the nominal case" names, which are held
-//! at what they measure now (with 25 % room for the seeds' and the platforms' spread).
+//! 1 mm, except on the one case the README's "Holding off the nominal case" names, which is held
+//! at what it measures now (with 25 % room for the seeds' and the platforms' spread).
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
