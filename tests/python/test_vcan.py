@@ -191,12 +191,21 @@ def test_sync_frames_leave_the_watchdog_at_three_periods(db):
     syncs = [t for t, i, _ in rows if i == 0x080]
     last_sensors = max(t for t, i, _ in rows if i == SENSORS)
     assert sum(1 for t in syncs if t < last_sensors) > 50, "Sync frames were on the bus while the loop ran"
-    trip = [t for t, i, d in rows if i == COMMAND and t > last_sensors and db.decode_message(i, d, decode_choices=False)["Enable"] == 0]
+    enabled = [(t, db.decode_message(i, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
+    attempts = int(out("sync-flood.attempts").read_text())
+    # armed when the plant died: else a stall had tripped it before, and the kill shows nothing
+    # (the scenario runs up to three attempts for one that shows it; one was needed in a run seen)
+    before = [e for t, e in enabled if t <= last_sensors]
+    assert before and before[-1], f"the controller was not armed when the plant died, in any of {attempts} attempts"
+    trip = [t for t, e in enabled if t > last_sensors and not e]
     assert trip, "no zero command after the plant died"
     delay = trip[0] - last_sensors
     # at 50 Hz three periods are 60 ms; had a Sync frame switched the watchdog to the lock-step
-    # timeout (2 s in this run's node configuration), the safe state would have taken 2 s
-    assert delay <= 3 * 0.020 + STALL_ALLOWANCE, f"{delay * 1e3:.0f} ms"
+    # timeout (2 s in this run's node configuration), the safe state would have taken 2 s. The
+    # bound tells the two apart whatever the VM's stalls (over 300 ms seen in the kill trials); the
+    # three periods themselves are unit-tested on a virtual clock
+    print(f"safe state {delay * 1e3:.0f} ms after the last Sensors frame (attempt {attempts})")
+    assert delay <= 1.0, f"{delay * 1e3:.0f} ms: the lock-step timeout, not three periods"
 
 
 def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_runs_on(db):

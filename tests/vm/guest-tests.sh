@@ -123,23 +123,35 @@ for CAUSE in $(cat "$OUT/trip-causes.txt"); do
 done
 
 step "foreign traffic: Sync frames beside a real-time run leave the watchdog at three periods (50 Hz)"
-candump -L -r 8388608 vcan0 > "$OUT/sync-flood.candump" &
-DUMP=$!
-sleep 0.3
-"$CTRL" run --bus vcan0 --algorithm pid --rate 50 --arm --node-config "$OUT/sync-node.toml" > "$OUT/sync-flood-ctrl.txt" 2>&1 &
-C=$!
-"$PLANT" run --bus vcan0 --rate 50 > "$OUT/sync-flood-plant.txt" 2>&1 &
-P=$!
-cangen vcan0 -I 080 -L 4 -D i -g 5 -n 300 &
-G=$!
-sleep 2
-kill -KILL $P
-sleep 1
-wait $G
-kill -TERM $C
-wait $C
-sleep 0.3
-kill $DUMP
+# The kill shows the watchdog only if the controller is still armed when the plant dies: a VM stall
+# of three periods can trip it first (seen once, 18 ms after arming, with a frame waiting in its
+# socket), and then the capture shows nothing. Such an attempt is run again, up to three in all;
+# the checks read the last attempt and report how many it took.
+attempt=0
+while [ $attempt -lt 3 ]; do
+  attempt=$((attempt + 1))
+  candump -L -r 8388608 vcan0 > "$OUT/sync-flood.candump" &
+  DUMP=$!
+  sleep 0.3
+  "$CTRL" run --bus vcan0 --algorithm pid --rate 50 --arm --node-config "$OUT/sync-node.toml" > "$OUT/sync-flood-ctrl.txt" 2>&1 &
+  C=$!
+  "$PLANT" run --bus vcan0 --rate 50 > "$OUT/sync-flood-plant.txt" 2>&1 &
+  P=$!
+  cangen vcan0 -I 080 -L 4 -D i -g 5 -n 300 &
+  G=$!
+  sleep 2
+  grep -q "running -> fault" "$OUT/sync-flood-ctrl.txt" && tripped_early=1 || tripped_early=0
+  kill -KILL $P
+  sleep 1
+  wait $G
+  kill -TERM $C
+  wait $C
+  sleep 0.3
+  kill $DUMP
+  wait $DUMP 2> /dev/null
+  [ $tripped_early -eq 0 ] && break
+done
+echo $attempt > "$OUT/sync-flood.attempts"
 
 step "foreign traffic: a flood of extended-ID and remote frames beside the loop (real time, 100 Hz)"
 candump -L -r 8388608 vcan0 > "$OUT/ext-flood.candump" &
