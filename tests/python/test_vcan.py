@@ -194,13 +194,13 @@ def test_sync_frames_leave_the_watchdog_at_three_periods(db):
     enabled = [(t, db.decode_message(i, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
     attempts = int(out("sync-flood.attempts").read_text())
     # armed when the plant died: else a stall had tripped it before, and the kill shows nothing
-    # (the scenario runs up to three attempts for one that shows it; one was needed in a run seen)
+    # (the scenario runs up to three attempts for one that shows it)
     before = [e for t, e in enabled if t <= last_sensors]
     assert before and before[-1], f"the controller was not armed when the plant died, in any of {attempts} attempts"
     trip = [t for t, e in enabled if t > last_sensors and not e]
     assert trip, "no zero command after the plant died"
     delay = trip[0] - last_sensors
-    # at 50 Hz three periods are 60 ms; had a Sync frame switched the watchdog to the lock-step
+    # at 20 Hz three periods are 150 ms; had a Sync frame switched the watchdog to the lock-step
     # timeout (2 s in this run's node configuration), the safe state would have taken 2 s. The
     # bound tells the two apart whatever the VM's stalls (over 300 ms seen in the kill trials); the
     # three periods themselves are unit-tested on a virtual clock

@@ -122,20 +122,21 @@ for CAUSE in $(cat "$OUT/trip-causes.txt"); do
   kill $DUMP
 done
 
-step "foreign traffic: Sync frames beside a real-time run leave the watchdog at three periods (50 Hz)"
+step "foreign traffic: Sync frames beside a real-time run leave the watchdog at three periods (20 Hz)"
 # The kill shows the watchdog only if the controller is still armed when the plant dies: a VM stall
-# of three periods can trip it first (seen once, 18 ms after arming, with a frame waiting in its
-# socket), and then the capture shows nothing. Such an attempt is run again, up to three in all;
-# the checks read the last attempt and report how many it took.
+# of three periods can trip it first, and then the capture shows nothing. At 50 Hz (60 ms) that was
+# 2 of 5 attempts, each 10-20 ms after arming with frames waiting in the controller's socket (its
+# reaction time reached 44-75 ms in every attempt); hence 20 Hz (150 ms), and an attempt that
+# tripped early runs again, up to three in all. The checks read the last attempt and report which.
 attempt=0
 while [ $attempt -lt 3 ]; do
   attempt=$((attempt + 1))
   candump -L -r 8388608 vcan0 > "$OUT/sync-flood.candump" &
   DUMP=$!
   sleep 0.3
-  "$CTRL" run --bus vcan0 --algorithm pid --rate 50 --arm --node-config "$OUT/sync-node.toml" > "$OUT/sync-flood-ctrl.txt" 2>&1 &
+  "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm --node-config "$OUT/sync-node.toml" > "$OUT/sync-flood-ctrl.txt" 2>&1 &
   C=$!
-  "$PLANT" run --bus vcan0 --rate 50 > "$OUT/sync-flood-plant.txt" 2>&1 &
+  "$PLANT" run --bus vcan0 --rate 20 > "$OUT/sync-flood-plant.txt" 2>&1 &
   P=$!
   cangen vcan0 -I 080 -L 4 -D i -g 5 -n 300 &
   G=$!
