@@ -17,10 +17,11 @@ pytestmark = pytest.mark.skipif(OUT is None, reason="run through tests/vm/run, w
 SENSORS, COMMAND, STATUS_PLANT, DIAG = 0x101, 0x100, 0x701, 0x200
 # the kill scenarios run at 20 Hz
 PERIOD = 0.050
-# the VM stalls for tens of milliseconds at times (up to 85 ms seen): a watchdog that fires at three
-# periods shows in the capture up to this much later. The exact three periods are unit-tested on a
-# virtual clock (plant-emulator/src/node.rs, controller/src/node.rs).
-STALL_ALLOWANCE = 0.100
+# the VM stalls for tens of milliseconds at times, and now and then for more: 170 ms past the
+# plant's watchdog in 1 of 50 kill trials (2026-12-20; 85 ms was the most seen before). A watchdog
+# that fires at three periods shows in the capture up to this much later. The exact three periods
+# are unit-tested on a virtual clock (plant-emulator/model/src/node.rs, controller/algorithms/src/node.rs).
+STALL_ALLOWANCE = 0.250
 
 
 @pytest.fixture(scope="module")

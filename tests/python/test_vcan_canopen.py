@@ -39,10 +39,10 @@ HEARTBEAT_S = 0.2  # both heartbeats' period
 DRIVE_CONSUMER_S = 1.0  # heartbeat_timeout_s: the drive's 0x1016:01
 SENSOR_TIMEOUT_S = 0.5  # the rig map's message timeout
 KILL_PERIOD = 0.050  # the kill scenarios and the peers run at 20 Hz
-# The VM stalls for tens of milliseconds at times (up to 85 ms seen, tests/python/test_vcan.py): a
-# timeout that fires on time shows in a capture up to this much later. The exact timeouts are
-# tested on a virtual clock (canopen/src, tests/tests/canopen_rig.rs).
-STALL_ALLOWANCE = 0.100
+# The VM stalls for tens of milliseconds at times, and now and then for more (170 ms seen,
+# tests/python/test_vcan.py): a timeout that fires on time shows in a capture up to this much
+# later. The exact timeouts are tested on a virtual clock (canopen/src, tests/tests/canopen_rig.rs).
+STALL_ALLOWANCE = 0.250
 # `controller simulate --scenario <scenarios/paper-1khz-bus.toml with rate_hz = 50, duration_s =
 # 8> --algorithm pid`: the offline study of the 50 Hz PID loop. The loop runs at 50 Hz in the VM:
 # at 100 Hz the plant, the controller and candump kept this VM's one CPU busy all the time (top:
