@@ -1,6 +1,7 @@
 """Checks of the vcan0 scenarios (tests/vm/guest-tests.sh, run by tests/vm/run): the lock-step loop
 tracks, the captures decode with protocol/ehps.dbc in cantools, injected frames are counted while
-the loop keeps running, and the watchdogs act within three periods (seen in the captures)."""
+the loop keeps running, and the watchdogs act after three periods of silence (seen in the captures:
+the controller's at three periods, the plant's, which checks once a period, at its fourth)."""
 import collections
 import itertools
 import os
@@ -17,10 +18,10 @@ pytestmark = pytest.mark.skipif(OUT is None, reason="run through tests/vm/run, w
 SENSORS, COMMAND, STATUS_PLANT, DIAG = 0x101, 0x100, 0x701, 0x200
 # the kill scenarios run at 20 Hz
 PERIOD = 0.050
-# the VM stalls for tens of milliseconds at times, and now and then for more: 170 ms past the
-# plant's watchdog in 1 of 50 kill trials (2026-12-20; 85 ms was the most seen before). A watchdog
-# that fires at three periods shows in the capture up to this much later. The exact three periods
-# are unit-tested on a virtual clock (plant-emulator/model/src/node.rs, controller/algorithms/src/node.rs).
+# the VM stalls for tens of milliseconds at times, and now and then for more (a plant 170 ms late
+# for its watchdog in 1 of 50 kill trials on 2026-12-20; 85 ms was the most seen before): a timeout
+# that fires on time shows in the capture up to this much later. The exact three periods are
+# unit-tested on a virtual clock (plant-emulator/model/src/node.rs, controller/algorithms/src/node.rs).
 STALL_ALLOWANCE = 0.250
 
 
@@ -109,7 +110,7 @@ def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_pe
     assert db.decode_message(COMMAND, [d for t, i, d in rows if t == stops[0] and i == COMMAND][0])["Speed"] == 0
 
 
-def test_killing_the_controller_stops_the_pump_within_three_periods(db):
+def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     rows = frames("kill-ctrl.candump")
     last_command = max(t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1)
     stops = [
@@ -122,10 +123,13 @@ def test_killing_the_controller_stops_the_pump_within_three_periods(db):
     periods = sum(1 for t, i, _ in rows if i == SENSORS and last_command < t <= stops[0])
     print(f"plant safe stop {delay * 1e3:.1f} ms after the last command, at its period {periods} after it")
     (out("kill-ctrl.delay")).write_text(f"{delay:.4f}\n")
-    # it checks the silence once a period, so it acts at its fourth period after the command; in
-    # its own periods, as in the kill trials below, since a VM stall stretches the wall time
-    assert 2.5 * PERIOD <= delay <= 1.0, "waits three periods, not fewer"
-    assert 1 <= periods <= 5, f"acts at its fourth period (a stall: fifth), not its {periods}th"
+    # it checks the silence once a period, so it acts at its fourth period after the command. That
+    # is judged in its own periods, as in the kill trials below, since a VM stall stretches the
+    # wall time (a stalled plant skips periods: fewer then; a fifth for one that read the last
+    # command late). No upper bound in wall time: the run is stopped 1 s after the kill, and the
+    # plant's shutdown reports a safe stop too
+    assert 2.5 * PERIOD <= delay, "waits three periods, not fewer"
+    assert periods <= 5, f"acts at its fourth period (after a stall: earlier, or the fifth), not its {periods}th"
     # and it keeps measuring while the pump ramps down
     assert any(i == SENSORS and t > stops[0] for t, i, _ in rows)
 
@@ -191,8 +195,11 @@ def test_sync_frames_leave_the_watchdog_at_three_periods(db):
     rows = frames("sync-flood.candump")
     syncs = [t for t, i, _ in rows if i == 0x080]
     last_sensors = max(t for t, i, _ in rows if i == SENSORS)
-    assert sum(1 for t in syncs if t < last_sensors) > 50, "Sync frames were on the bus while the loop ran"
     enabled = [(t, db.decode_message(i, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
+    armed_at = min((t for t, e in enabled if e), default=last_sensors)
+    # while armed, and up to the kill (the last half second of it at least)
+    assert sum(1 for t in syncs if armed_at <= t <= last_sensors) > 50, "Sync frames were on the bus while the loop ran armed"
+    assert sum(1 for t in syncs if last_sensors - 0.5 <= t <= last_sensors) > 20, "Sync frames up to the kill"
     attempts = int(out("sync-flood.attempts").read_text())
     # armed when the plant died: else a stall had tripped it before, and the kill shows nothing
     # (the scenario runs up to three attempts for one that shows it)
@@ -202,11 +209,10 @@ def test_sync_frames_leave_the_watchdog_at_three_periods(db):
     assert trip, "no zero command after the plant died"
     delay = trip[0] - last_sensors
     # at 20 Hz three periods are 150 ms; had a Sync frame switched the watchdog to the lock-step
-    # timeout (2 s in this run's node configuration), the safe state would have taken 2 s. The
-    # bound tells the two apart whatever the VM's stalls (over 300 ms seen in the kill trials); the
-    # three periods themselves are unit-tested on a virtual clock
+    # timeout (2 s in this run's node configuration), the first zero command would have been the
+    # shutdown's, 1 s after the kill, when the run is stopped
     print(f"safe state {delay * 1e3:.0f} ms after the last Sensors frame (attempt {attempts})")
-    assert delay <= 1.0, f"{delay * 1e3:.0f} ms: the lock-step timeout, not three periods"
+    assert 2.5 * PERIOD <= delay <= 3 * PERIOD + STALL_ALLOWANCE, f"{delay * 1e3:.0f} ms: not three periods"
 
 
 def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_runs_on(db):
@@ -238,7 +244,7 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     commands = [db.decode_message(i, d, decode_choices=False)["Enable"] == 1 for _, i, d in frames("ext-flood.candump") if i == COMMAND]
     runs = [len(list(g)) for enabled, g in itertools.groupby(commands) if enabled]
     arms = int(re.search(r"arms=(\d+)", text).group(1))
-    assert len(runs) == arms, (runs, text)
+    assert runs and len(runs) == arms, (runs, text)
     assert 240 <= runs[-1] <= 320, (runs, steps, text)
     # every Sensors frame taken in and answered, counted rather than timed (the VM's stalls decide
     # when a command goes out, not whether). Timed per pair, a stall that hands the controller two
@@ -293,7 +299,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             assert safe, f"trial {k} ({victim}): no safe state"
             # counted in the plant's own periods, which a VM stall skips rather than stretches:
             # the safe stop by the fourth period after the last command (its status goes out
-            # with that period's Sensors frame)
+            # right after that period's Sensors frame)
             periods[k] = sum(1 for t, i, _ in rows if i == SENSORS and last < t <= safe[0])
         assert safe, f"trial {k} ({victim}): no safe state"
         delays[victim].append(safe[0] - last)
@@ -315,9 +321,10 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     # delays it in wall time (309 and 339 ms seen against 4 periods + 100 ms, in 1 of 50 trials
     # each time) while the stalled plant skips periods rather than sending them late. One period
     # more is allowed for a stall that makes the plant read the last command after its next period
-    # had begun. The wall time is only held to a second, which no stall seen comes near; the
-    # exact periods are unit-tested on a virtual clock.
-    bound = {"plant": 3 * PERIOD + STALL_ALLOWANCE, "ctrl": 1.0}
+    # had begun. In wall time only the lower bound is judged for it (the plant is stopped 0.6 s
+    # after the kill, and its shutdown reports a safe stop too); the exact periods are unit-tested
+    # on a virtual clock.
+    bound = {"plant": 3 * PERIOD + STALL_ALLOWANCE, "ctrl": float("inf")}
     for victim, d in delays.items():
         assert all(2.5 * PERIOD <= x <= bound[victim] for x in d), (victim, sorted(d))
-    assert all(1 <= n <= 5 for n in periods.values()), periods
+    assert all(n <= 5 for n in periods.values()), periods

@@ -126,8 +126,10 @@ step "foreign traffic: Sync frames beside a real-time run leave the watchdog at 
 # The kill shows the watchdog only if the controller is still armed when the plant dies: a VM stall
 # of three periods can trip it first, and then the capture shows nothing. At 50 Hz (60 ms) that was
 # 2 of 5 attempts, each 10-20 ms after arming with frames waiting in the controller's socket (its
-# reaction time reached 44-75 ms in every attempt); hence 20 Hz (150 ms), and an attempt that
-# tripped early runs again, up to three in all. The checks read the last attempt and report which.
+# reaction time reached 44-75 ms in every attempt); hence 20 Hz (150 ms), and an attempt in which
+# the controller is not running (armed) just before the kill (tripped, or holding for a plant a
+# stall put in its safe stop) runs again, up to three in all. The checks read the last attempt and
+# report which. The Sync frames (every 5 ms for 3 s) cover the run up to the kill.
 attempt=0
 while [ $attempt -lt 3 ]; do
   attempt=$((attempt + 1))
@@ -138,10 +140,11 @@ while [ $attempt -lt 3 ]; do
   C=$!
   "$PLANT" run --bus vcan0 --rate 20 > "$OUT/sync-flood-plant.txt" 2>&1 &
   P=$!
-  cangen vcan0 -I 080 -L 4 -D i -g 5 -n 300 &
+  cangen vcan0 -I 080 -L 4 -D i -g 5 -n 600 &
   G=$!
-  sleep 2
-  grep -q "running -> fault" "$OUT/sync-flood-ctrl.txt" && tripped_early=1 || tripped_early=0
+  # long enough to start and to arm (ten frames at 20 Hz), as in the kill trials
+  sleep 2.5
+  grep "state " "$OUT/sync-flood-ctrl.txt" | tail -n 1 | grep -q -- "-> running$" && armed=1 || armed=0
   kill -KILL $P
   sleep 1
   wait $G
@@ -150,7 +153,7 @@ while [ $attempt -lt 3 ]; do
   sleep 0.3
   kill $DUMP
   wait $DUMP 2> /dev/null
-  [ $tripped_early -eq 0 ] && break
+  [ $armed -eq 1 ] && break
 done
 echo $attempt > "$OUT/sync-flood.attempts"
 
