@@ -480,7 +480,17 @@ impl ControllerNode {
 
     fn on_sensors(&mut self, now_us: u64, sensors: Sensors, lost_frames: u8, out: &mut Vec<CanFrame>) {
         let dt_us = self.interval_us(now_us, lost_frames);
-        let verdict = self.supervisor.on_sensors(&sensors, dt_us as f64 * 1e-6);
+        // The plausibility check asks how far the piston can have moved since the last used
+        // frame. In real time that is at least the wall time since then: a sender that stalled
+        // and then reported the motion of the whole stall in one sample (the emulated CiA 402 rig
+        // in the test VM: 12.9 mm after 138 ms, one counter step) moved that far, though the
+        // sample's interval for the algorithms is one period. In lock-step the plant's time is
+        // the frames' (a period each), whatever the wall clock did.
+        let window_us = match self.last_used_us {
+            Some(last) if !self.config.lockstep => dt_us.max(now_us.saturating_sub(last)),
+            _ => dt_us,
+        };
+        let verdict = self.supervisor.on_sensors(&sensors, window_us as f64 * 1e-6);
         if verdict == Verdict::ArmedNow && self.start_armed(sensors.x_m).is_err() {
             // the recipe was validated at construction, so this cannot happen; if it did, the
             // pump must not move
@@ -975,6 +985,34 @@ mod tests {
         let jumps = [at(0.25, 1e5), at(0.35, 1e5), at(0.35, 1e5), at(0.35, 1e5)];
         assert_eq!(trip_with(&jumps), Mode::Tripped(TripCause::PositionJump));
         assert_eq!(trip_with(&jumps[..3]), Mode::Armed, "fewer implausible frames are only not used");
+    }
+
+    /// Defect: the plausibility window was the sample's interval (one period), not the time since
+    /// the last used frame, so a sender that stalled and then reported the whole stall's motion
+    /// in one sample tripped `position_jump` (the emulated CiA 402 rig in the test VM: 12.9 mm
+    /// after 138 ms at 50 Hz, against 0.5 m/s · 20 ms + 0.2 mm).
+    #[test]
+    fn motion_over_a_silence_is_judged_over_the_silence_not_one_period() {
+        let run = |silence_us: u64| {
+            let safety = SafetyConfig { arm_after_frames: 1, ..SafetyConfig::default() };
+            let rate = ControllerNodeConfig { rate_hz: 50.0, arm: true, safety, ..ControllerNodeConfig::default() };
+            let mut n = node_with(AlgorithmId::Pid, rate);
+            let mut tx = E2eSender::new(CanIds::default());
+            let mut out = Vec::new();
+            for k in 0..10u64 {
+                n.on_frame(k * 20_000, &sensors(&mut tx, 0.25), &mut out);
+            }
+            // then 12.9 mm in one sample, and the piston moving on at 0.09 m/s
+            let t0 = 9 * 20_000 + silence_us;
+            for k in 0..5u64 {
+                n.on_frame(t0 + k * 20_000, &sensors(&mut tx, 0.2629 + 0.0018 * k as f64), &mut out);
+            }
+            (n.mode(), n.stats().implausible)
+        };
+        assert_eq!(run(138_000), (Mode::Armed, 0), "after 138 ms of silence 12.9 mm is plausible");
+        // one period after the last frame the same step is implausible (0.5 m/s · 20 ms + 0.2 mm =
+        // 10.2 mm) and not used; the next, 40 ms after the last used one, is within reach
+        assert_eq!(run(20_000), (Mode::Armed, 1));
     }
 
     #[test]
