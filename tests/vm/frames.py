@@ -67,7 +67,9 @@ def trip_sequence(cause):
         frames += [s.sensors(0.25 + 0.02 * k) for k in range(1, 13)] + [s.sensors(0.495)]
         frames += good(20, 0.495)
     elif cause == "position_jump":
-        frames += [s.sensors(0.35) for _ in range(3)]
+        # 200 mm: the plausibility window grows with the time since the last used frame (0.5 m/s
+        # times 50, 100, 150 ms at 20 Hz, plus canplayer's stalls), so the jump is far beyond it
+        frames += [s.sensors(0.45) for _ in range(3)]
     elif cause == "wrong_sequence":
         last = s.counters["Sensors"]
         frames += [s.sensors(counter=(last + 8 + k) & 0x0F) for k in range(3)]
