@@ -110,6 +110,12 @@ def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_pe
     assert db.decode_message(COMMAND, [d for t, i, d in rows if t == stops[0] and i == COMMAND][0])["Speed"] == 0
 
 
+def plant_periods(rows, after, until):
+    """The plant's periods in (after, until]: its Sensors frames, one a period (a stalled plant
+    skips late periods rather than sending them late, so a stall does not add to the count)."""
+    return sum(1 for t, i, _ in rows if i == SENSORS and after < t <= until)
+
+
 def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     rows = frames("kill-ctrl.candump")
     last_command = max(t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1)
@@ -120,7 +126,7 @@ def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     ]
     assert stops, "the plant reported no safe stop after the controller died"
     delay = stops[0] - last_command
-    periods = sum(1 for t, i, _ in rows if i == SENSORS and last_command < t <= stops[0])
+    periods = plant_periods(rows, last_command, stops[0])
     print(f"plant safe stop {delay * 1e3:.1f} ms after the last command, at its period {periods} after it")
     (out("kill-ctrl.delay")).write_text(f"{delay:.4f}\n")
     # it checks the silence once a period, so it acts at its fourth period after the command. That
@@ -227,7 +233,10 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     at = lambda line: float(line[1 : line.index(")")])  # noqa: E731
     ext_t = [at(x) for x in lines if re.search(r" [0-9A-F]{8}#(?!R)", x)]
     rem_t = [at(x) for x in lines if "#R" in x]
-    cmd_t = [t for t, i, _ in frames("ext-flood.candump") if i == COMMAND]
+    rows = frames("ext-flood.candump")
+    cmd_t = [t for t, i, _ in rows if i == COMMAND]
+    # Enable of each command, in order
+    enabled = [db.decode_message(i, d, decode_choices=False)["Enable"] == 1 for t, i, d in rows if i == COMMAND]
     # (a few at the very end come while it winds down, after its counts are taken: 2 of 733 seen)
     inside = lambda ts: sum(1 for t in ts if cmd_t[0] <= t <= cmd_t[-1])  # noqa: E731
     slack = lambda n: 5 + n // 100  # noqa: E731
@@ -241,8 +250,7 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     # plant in its safe stop holds the controller, which re-arms when the plant runs again (runs of
     # 87 and 271 steps, steps=358, in a run seen; 358 > 320 failed this check when it read `steps`)
     steps = int(re.search(r"steps=(\d+)", text).group(1))
-    commands = [db.decode_message(i, d, decode_choices=False)["Enable"] == 1 for _, i, d in frames("ext-flood.candump") if i == COMMAND]
-    runs = [len(list(g)) for enabled, g in itertools.groupby(commands) if enabled]
+    runs = [len(list(g)) for armed, g in itertools.groupby(enabled) if armed]
     arms = int(re.search(r"arms=(\d+)", text).group(1))
     assert runs and len(runs) == arms, (runs, text)
     assert 240 <= runs[-1] <= 320, (runs, steps, text)
@@ -250,9 +258,7 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     # when a command goes out, not whether). Timed per pair, a stall that hands the controller two
     # Sensors frames at once reads as one unanswered and one answered twice: 1 of 294 pairs here,
     # 22 of 286 on CI's machine, so the pairs are not judged in the VM.
-    rows = frames("ext-flood.candump")
     sensors = [t for t, i, _ in rows if i == SENSORS]
-    enabled = [db.decode_message(i, d, decode_choices=False)["Enable"] == 1 for t, i, d in rows if i == COMMAND]
     taken = c.get("ok", 0) + c.get("lost_frames", 0)
     # none lost on the way in: every Sensors frame on the bus while the controller ran was accepted
     on_bus = sum(1 for t in sensors if cmd_t[0] <= t <= cmd_t[-1])
@@ -296,12 +302,11 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             # the plant's watchdog counts valid commands, enabled or not
             last = max(t for t, _ in commands)
             safe = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
-            assert safe, f"trial {k} ({victim}): no safe state"
-            # counted in the plant's own periods, which a VM stall skips rather than stretches:
+        assert safe, f"trial {k} ({victim}): no safe state"
+        if victim == "ctrl":
             # the safe stop by the fourth period after the last command (its status goes out
             # right after that period's Sensors frame)
-            periods[k] = sum(1 for t, i, _ in rows if i == SENSORS and last < t <= safe[0])
-        assert safe, f"trial {k} ({victim}): no safe state"
+            periods[k] = plant_periods(rows, last, safe[0])
         delays[victim].append(safe[0] - last)
     report = []
     for victim, d in delays.items():

@@ -52,7 +52,7 @@ fn bound_row(name: &str, case: &ResolvedCase) -> Result<String, Box<dyn Error>> 
     run(AlgorithmId::Proposed, setup, |r| rows.push(*r), |_| {})?;
     let leg = PlantLeg::new(setup)?;
     let dt = leg.period_s();
-    let per_period = setup.scenario.plant_steps_per_period()?;
+    let per_period = leg.steps_per_period();
     let load_before = leg.load_n(0.0);
     // the first period in which the load differs from its initial value
     let k_step = (0..rows.len())

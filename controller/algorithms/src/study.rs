@@ -268,6 +268,11 @@ impl<'a> PlantLeg<'a> {
         Ok(Self { scenario, plant: Plant::new(model), f_ext_plant_n: setup.plant.f_ext_n, per_period, in_flight })
     }
 
+    /// Plant steps of [`DEFAULT_STEP_S`] per control period.
+    pub fn steps_per_period(&self) -> usize {
+        self.per_period
+    }
+
     /// The control period, s.
     pub fn period_s(&self) -> f64 {
         self.per_period as f64 * DEFAULT_STEP_S
