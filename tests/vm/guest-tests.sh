@@ -194,11 +194,17 @@ while [ $i -lt "$TRIALS" ]; do
   sleep 0.2
   "$PLANT" run --bus vcan0 --rate 20 > /dev/null 2>&1 &
   P=$!
-  "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > /dev/null 2>&1 &
+  "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > "$OUT/trial-$i-ctrl.txt" 2>&1 &
   C=$!
-  # long enough for both to start in this VM (the binaries load over 9p; up to a second) and
-  # for the controller to arm (ten frames at 20 Hz)
-  sleep 2.5
+  # until the controller has armed (both binaries load over 9p, up to a second here, then ten
+  # frames at 20 Hz; 0.5-0.85 s after the first frame in 100 trials), at most 5 s, then ten
+  # periods of the running loop before the kill. A fixed 2.5 s did the same in twice the time.
+  w=0
+  while [ $w -lt 50 ] && ! grep -q -- '-> running' "$OUT/trial-$i-ctrl.txt"; do
+    sleep 0.1
+    w=$((w + 1))
+  done
+  sleep 0.5
   if [ $VICTIM = plant ]; then kill -KILL $P; else kill -KILL $C; fi
   sleep 0.6
   kill -TERM $P $C 2> /dev/null
