@@ -17,7 +17,11 @@ pub fn bin(name: &str) -> PathBuf {
     // target/<profile>/deps/<test> -> target/<profile>/<name>
     let dir = exe.parent().and_then(|d| d.parent()).map(PathBuf::from).unwrap_or_default();
     let path = dir.join(name);
-    assert!(path.exists(), "{} is not built: run `cargo build --release --workspace --bins` first", path.display());
+    assert!(
+        path.exists(),
+        "{} is not built: run `cargo build --release --workspace --bins --tests` first (or tests/run-all)",
+        path.display()
+    );
     path
 }
 
