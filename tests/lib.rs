@@ -1,7 +1,10 @@
 //! Helpers for the cross-process tests: they run the workspace's binaries as a user would.
 //!
 //! The binaries are looked up next to the test executable (`target/<profile>/`), so
-//! `cargo test --release --workspace` tests what `cargo build --release` built.
+//! `cargo test --release --workspace` tests what `cargo build --release --workspace --bins --tests`
+//! built (as `tests/run-all` does). Built with `--tests`, they have the dev-dependencies' features
+//! too (tokio's `test-util`, regex-syntax's `unicode`), which add API but change no behaviour here;
+//! a plain `cargo build --release` builds them without.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

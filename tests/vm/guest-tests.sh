@@ -142,7 +142,8 @@ while [ $attempt -lt 3 ]; do
   P=$!
   cangen vcan0 -I 080 -L 4 -D i -g 5 -n 600 &
   G=$!
-  # long enough to start and to arm (ten frames at 20 Hz), as in the kill trials
+  # long enough to start and to arm (ten frames at 20 Hz; the kill trials armed 0.52-1.14 s
+  # after the plant's first frame)
   sleep 2.5
   grep "state " "$OUT/sync-flood-ctrl.txt" | tail -n 1 | grep -q -- "-> running$" && armed=1 || armed=0
   kill -KILL $P
@@ -196,11 +197,12 @@ while [ $i -lt "$TRIALS" ]; do
   P=$!
   "$CTRL" run --bus vcan0 --algorithm pid --rate 20 --arm > "$OUT/trial-$i-ctrl.txt" 2>&1 &
   C=$!
-  # until the controller has armed (both binaries load over 9p, up to a second here, then ten
-  # frames at 20 Hz; 0.5-0.85 s after the first frame in 100 trials), at most 5 s, then ten
-  # periods of the running loop before the kill. A fixed 2.5 s did the same in twice the time.
+  # until the controller has armed (both start, then ten frames at 20 Hz: 0.52-1.14 s after the
+  # plant's first frame in 200 trials), at most 5 s, then ten periods of the running loop (and
+  # the poll's delay) before the kill: about 2 s a trial where a fixed wait took 2.5 s, and a
+  # start slower than that is waited for instead of killed before it arms
   w=0
-  while [ $w -lt 50 ] && ! grep -q -- '-> running' "$OUT/trial-$i-ctrl.txt"; do
+  while [ $w -lt 50 ] && ! grep -qs -- '-> running' "$OUT/trial-$i-ctrl.txt"; do
     sleep 0.1
     w=$((w + 1))
   done
