@@ -303,6 +303,7 @@ impl BacksteppingConfig {
         if let Some(wd) = o.disturbance_bandwidth_rad_s {
             crate::error::require_positive("disturbance_observer", &[("disturbance_bandwidth_rad_s", wd)])?;
         }
+        o.noise_schedule.validate("disturbance_observer.noise_schedule")?;
         self.acnn_outer.validate("acnn_outer")?;
         self.acnn_inner.validate("acnn_inner")
     }
@@ -347,6 +348,10 @@ pub struct BsmcOutput {
     pub load_estimate_n: f64,
     /// The observer's estimate of the force the nominal mechanics miss, d̂ (0 when off).
     pub disturbance_n: f64,
+    /// The observer's bandwidth ω in use, rad/s (0 when off).
+    pub observer_bandwidth_rad_s: f64,
+    /// σ̂, the position noise the observer's schedule measured, m (0 without the schedule).
+    pub noise_sigma_m: f64,
 }
 
 impl Internals for BsmcOutput {
@@ -388,6 +393,8 @@ impl Internals for BsmcOutput {
             "V_inner",
             "F_ext_hat",
             "d_hat",
+            "observer_w",
+            "sigma_x",
         ]
     }
     fn write_values(&self, out: &mut [f64]) {
@@ -413,6 +420,8 @@ impl Internals for BsmcOutput {
             self.value[1],
             self.load_estimate_n,
             self.disturbance_n,
+            self.observer_bandwidth_rad_s,
+            self.noise_sigma_m,
         ]);
     }
 }
@@ -556,6 +565,8 @@ impl<H: Hydraulics> Backstepping<H> {
             value: [outer.value, inner.value],
             load_estimate_n: self.load_estimate_n,
             disturbance_n,
+            observer_bandwidth_rad_s: observed.map_or(0.0, |o| o.bandwidth_rad_s),
+            noise_sigma_m: observed.map_or(0.0, |o| o.noise_sigma_m),
         }
     }
 }
@@ -569,8 +580,15 @@ mod tests {
     /// The spread of x3d over a second of a piston at rest on its reference, the position read
     /// toggling by one count (1 µm) each period, as a quantised sensor at rest does.
     fn x3d_spread_at_rest(friction_from_reference: bool) -> f64 {
-        let config =
-            BacksteppingConfig { friction_from_reference, gain_scheduling: false, ..BacksteppingConfig::model_free() };
+        // the friction term's own jitter: without the observer, whose d̂ follows a count that
+        // toggles every period too (with it, x3d at the reference spreads by 21 N, at the
+        // observer's quiet-sensor ω of 500 rad/s)
+        let config = BacksteppingConfig {
+            friction_from_reference,
+            gain_scheduling: false,
+            disturbance_observer: ObserverConfig::off(),
+            ..BacksteppingConfig::model_free()
+        };
         let mechanics = Mechanics::nominal(&PlantParams::default());
         let mut c = BsmRbf::new(&config, mechanics, RbfApproximator::new(RbfConfig::default()), 1);
         let reference = Reference { x_m: 0.25, ..Reference::default() };
@@ -613,5 +631,14 @@ mod tests {
         let e = refused("[proposed.backstepping.disturbance_observer]\ndisturbance_bandwidth_rad_s = 0.0\n");
         assert!(e.contains("disturbance_bandwidth_rad_s") && e.contains("> 0"), "{e}");
         assert!(crate::ControllerConfig::from_toml("[proposed.rbf]\nerror_limit_n = 0.0\n").is_ok());
+        let e = refused(
+            "[proposed.backstepping.disturbance_observer]\nnoise_schedule = { quiet_sigma_m = 5e-6, noisy_sigma_m = 4e-6 }\n",
+        );
+        assert!(e.contains("noise_schedule.noisy_sigma_m") && e.contains("above quiet_sigma_m"), "{e}");
+        let e = refused("[proposed.backstepping.disturbance_observer]\nnoise_schedule = { time_constant_s = 0.0 }\n");
+        assert!(e.contains("time_constant_s"), "{e}");
+        // off, its other settings are not looked at
+        let off = "[proposed.backstepping.disturbance_observer]\nnoise_schedule = { quiet_bandwidth_rad_s = 0.0, time_constant_s = 0.0 }\n";
+        assert!(crate::ControllerConfig::from_toml(off).is_ok());
     }
 }

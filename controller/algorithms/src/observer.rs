@@ -28,6 +28,10 @@
 //! it would flip v̂'s sign each period (0.1 ms keeps that step's gain at 0.5). What it does not do: estimate the mass (a heavier load shows
 //! up in d as m_true·a − m_nominal·a, which is what the controller needs anyway), or see through
 //! a saturated pump (it estimates what is, not what could be commanded).
+//!
+//! ω itself follows the position sensor's noise, measured as the observer runs
+//! ([`NoiseSchedule`]): 500 rad/s on a quiet sensor, where it sees an unknown load step sooner,
+//! 300 rad/s on a noisy one, where the faster ω would pass the noise into d̂.
 
 use serde::{Deserialize, Serialize};
 
@@ -39,6 +43,7 @@ use crate::backstepping::Mechanics;
 pub struct ObserverConfig {
     /// ω, the observer's bandwidth (the position and velocity poles at −ω, and the disturbance
     /// pole too unless `disturbance_bandwidth_rad_s` is given), rad/s; 0 turns the observer off.
+    /// With the noise schedule on, the ω of a noisy position sensor.
     pub bandwidth_rad_s: f64,
     /// ω_d, the disturbance pole, rad/s; absent: ω (all three poles at −ω).
     pub disturbance_bandwidth_rad_s: Option<f64>,
@@ -49,16 +54,138 @@ pub struct ObserverConfig {
     /// The nominal Coulomb friction b2·tanh(v/v_s) in the observer's model (and in f2); false
     /// leaves it to d̂.
     pub coulomb_in_model: bool,
+    /// A faster ω while the position sensor is quiet (see [`NoiseSchedule`]).
+    pub noise_schedule: NoiseSchedule,
+}
+
+/// The observer's bandwidth chosen by the position sensor's measured noise (not in the paper).
+///
+/// Why: a faster observer sees an unknown load sooner, and passes more of the position noise into
+/// d̂ (and so into the force demand). Which trade is right depends on the sensor, which the
+/// controller measures as it runs: σ̂ from the second difference of the measured position,
+/// x_k − 2·x_{k−1} + x_{k−2}, whose variance is 6σ² for white noise and in which the motion itself
+/// is a·dt² (3 µm at 3 m/s² and 1 kHz). Each squared difference is clipped at 3² times the current
+/// estimate before it enters a first-order mean, so a load step's few large samples (and a stale
+/// frame's) barely move it. ω is `quiet_bandwidth_rad_s` for σ̂ ≤ `quiet_sigma_m`, the
+/// observer's `bandwidth_rad_s` for σ̂ ≥ `noisy_sigma_m`, and log-linear in σ̂ between; ω_d, when
+/// given, is scaled with it. The estimate starts at `noisy_sigma_m`, the slower setting.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct NoiseSchedule {
+    /// ω while σ̂ ≤ `quiet_sigma_m`, rad/s; 0 turns the schedule off (ω is always `bandwidth_rad_s`).
+    pub quiet_bandwidth_rad_s: f64,
+    /// σ at or below which the sensor counts as quiet, m.
+    pub quiet_sigma_m: f64,
+    /// σ at or above which the sensor counts as noisy, m.
+    pub noisy_sigma_m: f64,
+    /// Time constant of the noise estimate, s.
+    pub time_constant_s: f64,
+}
+
+impl Default for NoiseSchedule {
+    fn default() -> Self {
+        // 500 rad/s is the fastest ω that keeps the innovation held over a 1 kHz period (ω·dt ≤ 0.5);
+        // 1.5 µm is five times the quantisation noise of a 1 µm sensor (σ = 0.29 µm), 4 µm well
+        // under the noise case's 10 µm: the README's "Holding off the nominal case" has the trade
+        Self { quiet_bandwidth_rad_s: 500.0, quiet_sigma_m: 1.5e-6, noisy_sigma_m: 4.0e-6, time_constant_s: 0.5 }
+    }
+}
+
+impl NoiseSchedule {
+    /// Off: ω is always the observer's `bandwidth_rad_s`.
+    pub fn off() -> Self {
+        Self { quiet_bandwidth_rad_s: 0.0, ..Self::default() }
+    }
+
+    /// Whether the schedule runs.
+    pub fn enabled(&self) -> bool {
+        self.quiet_bandwidth_rad_s > 0.0
+    }
+
+    /// Checks the settings, naming the first one that is wrong.
+    pub fn validate(&self, what: &'static str) -> Result<(), crate::error::ControlError> {
+        crate::error::require_non_negative(what, &[("quiet_bandwidth_rad_s", self.quiet_bandwidth_rad_s)])?;
+        if !self.enabled() {
+            return Ok(());
+        }
+        crate::error::require_positive(
+            what,
+            &[
+                ("quiet_sigma_m", self.quiet_sigma_m),
+                ("noisy_sigma_m", self.noisy_sigma_m),
+                ("time_constant_s", self.time_constant_s),
+            ],
+        )?;
+        if self.noisy_sigma_m <= self.quiet_sigma_m {
+            return Err(crate::error::ControlError::InvalidGain {
+                what,
+                name: "noisy_sigma_m",
+                value: self.noisy_sigma_m,
+                rule: "must be above quiet_sigma_m",
+            });
+        }
+        Ok(())
+    }
+
+    /// ω for a noise σ̂ and the observer's own (noisy-sensor) ω.
+    pub fn bandwidth(&self, sigma_m: f64, noisy_bandwidth_rad_s: f64) -> f64 {
+        if !self.enabled() || sigma_m >= self.noisy_sigma_m {
+            return noisy_bandwidth_rad_s;
+        }
+        if sigma_m <= self.quiet_sigma_m {
+            return self.quiet_bandwidth_rad_s;
+        }
+        let t = (sigma_m / self.quiet_sigma_m).ln() / (self.noisy_sigma_m / self.quiet_sigma_m).ln();
+        self.quiet_bandwidth_rad_s + t * (noisy_bandwidth_rad_s - self.quiet_bandwidth_rad_s)
+    }
+}
+
+/// σ̂ of the measured position, from its second differences (see [`NoiseSchedule`]).
+#[derive(Debug, Clone)]
+struct NoiseEstimator {
+    last: [Option<f64>; 2],
+    variance_m2: f64,
+    /// The clip never goes below 3² times this: a sensor that read the same count for a while
+    /// (σ̂ near 0) still learns a noise that starts later, within about a second.
+    floor_m2: f64,
+    samples: u32,
+}
+
+impl NoiseEstimator {
+    fn new(schedule: &NoiseSchedule) -> Self {
+        Self {
+            last: [None, None],
+            variance_m2: schedule.noisy_sigma_m.powi(2),
+            floor_m2: (0.1 * schedule.quiet_sigma_m).powi(2),
+            samples: 0,
+        }
+    }
+
+    fn step(&mut self, x_m: f64, dt_s: f64, time_constant_s: f64) -> f64 {
+        if let [Some(x1), Some(x2)] = self.last {
+            let d2 = x_m - 2.0 * x1 + x2;
+            let sample = (d2 * d2 / 6.0).min(9.0 * self.variance_m2.max(self.floor_m2));
+            // the mean of the samples so far until there are τ/dt of them, then the first-order mean:
+            // the start is the data's, not the prior's
+            self.samples = self.samples.saturating_add(1);
+            let weight = (dt_s / (time_constant_s + dt_s)).max(1.0 / f64::from(self.samples));
+            self.variance_m2 += weight * (sample - self.variance_m2);
+        }
+        self.last = [Some(x_m), self.last[0]];
+        self.variance_m2.sqrt()
+    }
 }
 
 impl Default for ObserverConfig {
     fn default() -> Self {
         Self {
-            bandwidth_rad_s: 400.0,
+            // with the noise schedule: the ω of a noisy sensor (σ ≥ 4 µm); a quiet one gets 500
+            bandwidth_rad_s: 300.0,
             disturbance_bandwidth_rad_s: None,
             limit_n: 2.0e4,
             max_step_s: 1.0e-4,
             coulomb_in_model: true,
+            noise_schedule: NoiseSchedule::default(),
         }
     }
 }
@@ -78,7 +205,10 @@ impl ObserverConfig {
     /// s³ + l1·s² + l2·s + l3 = (s + ω)²·(s + ω_d). A position noise reaches d̂ through l3, so a
     /// slower ω_d lowers that noise in proportion, at the cost of a slower d̂.
     pub fn gains(&self) -> (f64, f64, f64) {
-        let (w, wd) = (self.bandwidth_rad_s, self.disturbance_pole_rad_s());
+        Self::gains_at(self.bandwidth_rad_s, self.disturbance_pole_rad_s())
+    }
+
+    fn gains_at(w: f64, wd: f64) -> (f64, f64, f64) {
         (2.0 * w + wd, w * w + 2.0 * w * wd, w * w * wd)
     }
 
@@ -98,6 +228,10 @@ pub struct ObserverEstimate {
     /// d̂, the force the nominal mechanics do not explain, N (positive opposes extension, as
     /// F_ext does).
     pub d_n: f64,
+    /// ω in use, rad/s.
+    pub bandwidth_rad_s: f64,
+    /// σ̂, the measured position noise, m (0 without the noise schedule).
+    pub noise_sigma_m: f64,
 }
 
 /// The extended-state observer.
@@ -105,12 +239,14 @@ pub struct ObserverEstimate {
 pub struct DisturbanceObserver {
     config: ObserverConfig,
     state: Option<ObserverEstimate>,
+    noise: NoiseEstimator,
 }
 
 impl DisturbanceObserver {
     /// An observer that starts at the first measurement it sees (at rest, d̂ = 0).
     pub fn new(config: ObserverConfig) -> Self {
-        Self { config, state: None }
+        let noise = NoiseEstimator::new(&config.noise_schedule);
+        Self { config, state: None, noise }
     }
 
     /// The settings.
@@ -121,19 +257,26 @@ impl DisturbanceObserver {
     /// Forgets everything (the next step starts afresh).
     pub fn reset(&mut self) {
         self.state = None;
+        self.noise = NoiseEstimator::new(&self.config.noise_schedule);
     }
 
     /// One step of `dt_s` with the measured position `x_m` and load force `x3_n`.
     pub fn step(&mut self, x_m: f64, x3_n: f64, mechanics: &Mechanics, dt_s: f64) -> ObserverEstimate {
+        let schedule = &self.config.noise_schedule;
         let Some(s) = self.state else {
-            let first = ObserverEstimate { x_m, v_m_s: 0.0, d_n: 0.0 };
+            let sigma = if schedule.enabled() { self.noise.step(x_m, dt_s, schedule.time_constant_s) } else { 0.0 };
+            let w = schedule.bandwidth(sigma, self.config.bandwidth_rad_s);
+            let first = ObserverEstimate { x_m, v_m_s: 0.0, d_n: 0.0, bandwidth_rad_s: w, noise_sigma_m: sigma };
             self.state = Some(first);
             return first;
         };
         if !(x_m.is_finite() && x3_n.is_finite() && dt_s > 0.0) {
             return s; // nothing to learn from; hold
         }
-        let (l1, l2, l3) = self.config.gains();
+        let sigma = if schedule.enabled() { self.noise.step(x_m, dt_s, schedule.time_constant_s) } else { 0.0 };
+        let w = schedule.bandwidth(sigma, self.config.bandwidth_rad_s);
+        let wd = self.config.disturbance_pole_rad_s() * w / self.config.bandwidth_rad_s;
+        let (l1, l2, l3) = ObserverConfig::gains_at(w, wd);
         let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
         let h = dt_s / n;
         // the innovation at the sample instant, held over the period as the measurement is: only
@@ -142,10 +285,11 @@ impl DisturbanceObserver {
         let eps = x_m - s.x_m;
         // A long period (a stalled bus loop measures dt, and stalls of several ms are seen)
         // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.5
-        // (ω the faster of ω and ω_d; 0.4 at 1 kHz and the default ω: not there, but any ω above
-        // 500 rad/s is past it at 1 kHz in normal running) the innovation is taken again each
-        // sub-step, a lag of a few tenths of a millimetre instead of a runaway.
-        let fastest_pole = self.config.bandwidth_rad_s.max(self.config.disturbance_pole_rad_s());
+        // (ω the faster of ω and ω_d, the scheduled one; 0.5 at 1 kHz and the quiet-sensor ω of
+        // 500 rad/s: just not past it, and any ω above 500 rad/s is past it at 1 kHz in normal
+        // running) the innovation is taken again each sub-step, a lag of a few tenths of a
+        // millimetre instead of a runaway (and worse tracking: the README has the figures).
+        let fastest_pole = w.max(wd);
         let hold = fastest_pole * dt_s <= 0.5;
         let mut e = s;
         for _ in 0..n as usize {
@@ -157,6 +301,8 @@ impl DisturbanceObserver {
                 v_m_s: e.v_m_s + h * (a + l2 * eps),
                 // a position ahead of the prediction: less force opposes the motion than assumed
                 d_n: (e.d_n - h * mechanics.m_kg * l3 * eps).clamp(-self.config.limit_n, self.config.limit_n),
+                bandwidth_rad_s: w,
+                noise_sigma_m: sigma,
             };
         }
         self.state = Some(e);
@@ -203,9 +349,9 @@ mod tests {
             let (l1, l2, l3) = c.gains();
             move |s: f64| s * s * s + l1 * s * s + l2 * s + l3
         };
-        let all = ObserverConfig::default();
+        let all = ObserverConfig { bandwidth_rad_s: 400.0, ..ObserverConfig::default() };
         assert_eq!(all.gains(), (1200.0, 480_000.0, 6.4e7), "3ω, 3ω², ω³");
-        let split = ObserverConfig { disturbance_bandwidth_rad_s: Some(100.0), ..ObserverConfig::default() };
+        let split = ObserverConfig { disturbance_bandwidth_rad_s: Some(100.0), ..all };
         let p = roots(&split);
         for s in [-400.0, -100.0] {
             assert!(p(s).abs() < 1e-9 * 6.4e7, "p({s}) = {}", p(s));
@@ -239,5 +385,84 @@ mod tests {
         assert!(held.d_n.abs() < 1.0 && held.v_m_s.abs() < 1e-6, "{held:?}");
         assert_eq!(obs.step(f64::NAN, 0.0, &m, 1e-3), held);
         assert!(!ObserverConfig::off().enabled() && ObserverConfig::default().enabled());
+    }
+
+    /// A seeded white noise of σ on a slow sine, sampled at `dt`: the observer's σ̂ and ω after `n` samples.
+    fn run_noise(sigma_m: f64, n: usize, dt_s: f64, quantum_m: f64) -> ObserverEstimate {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let mut last = ObserverEstimate::default();
+        for k in 0..n {
+            let noise = sigma_m * rng.sample::<f64, _>(rand_distr::StandardNormal);
+            let x = 0.25 + 0.1 * (0.6 * k as f64 * dt_s).sin() + noise;
+            let x = if quantum_m > 0.0 { (x / quantum_m).round() * quantum_m } else { x };
+            last = obs.step(x, 0.0, &m, dt_s);
+        }
+        last
+    }
+
+    #[test]
+    fn the_noise_schedule_measures_the_sensor_and_picks_the_bandwidth() {
+        // σ̂ within 10 % of the noise it is given (the clip at 3σ̂ costs a little of the mean)
+        for sigma in [2e-6, 1e-5] {
+            let est = run_noise(sigma, 5000, 1e-3, 0.0);
+            assert!((est.noise_sigma_m / sigma - 1.0).abs() < 0.1, "σ̂ = {} for σ = {sigma}", est.noise_sigma_m);
+        }
+        // a quiet sensor: a 1 µm count alone is σ = 0.29 µm, so the fast ω; a noisy one: the slow
+        let quiet = run_noise(0.0, 3000, 1e-3, 1e-6);
+        assert!(quiet.noise_sigma_m < 0.5e-6 && quiet.bandwidth_rad_s == 500.0, "{quiet:?}");
+        let noisy = run_noise(1e-5, 3000, 1e-3, 1e-6);
+        assert!(noisy.bandwidth_rad_s == 300.0, "{noisy:?}");
+        // between the two thresholds, between the two bandwidths, log-linear in σ̂
+        let s = NoiseSchedule::default();
+        let mid = (s.quiet_sigma_m * s.noisy_sigma_m).sqrt();
+        assert!((s.bandwidth(mid, 300.0) - 400.0).abs() < 1e-9);
+        assert_eq!(NoiseSchedule::off().bandwidth(0.0, 300.0), 300.0);
+    }
+
+    #[test]
+    fn a_burst_of_motion_barely_moves_the_noise_estimate() {
+        // a load step's first milliseconds: 40 m/s² (40 µm a period²) for 10 periods, on a quiet
+        // sensor's slow sine; clipped at 3σ̂, the mean over 500 periods hardly sees it
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let (mut y, mut w): (f64, f64) = (0.0, 0.0);
+        let mut at = Vec::new();
+        for k in 0..3000 {
+            if (2000..2010).contains(&k) {
+                w += 40.0 * 1e-3;
+            }
+            y += w * 1e-3;
+            let x = 0.25 + 0.1 * (0.6e-3 * k as f64).sin() + y;
+            let est = obs.step((x / 1e-6).round() * 1e-6, 0.0, &m, 1e-3);
+            if k == 1999 || k == 2020 {
+                at.push(est);
+            }
+        }
+        let (before, after) = (at[0], at[1]);
+        assert!(before.noise_sigma_m > 0.1e-6 && before.noise_sigma_m < 0.5e-6, "{before:?}");
+        assert!(before.bandwidth_rad_s == 500.0 && after.bandwidth_rad_s == 500.0, "{before:?} {after:?}");
+        assert!(after.noise_sigma_m < 1.2 * before.noise_sigma_m, "{before:?} -> {after:?}");
+    }
+
+    #[test]
+    fn a_noise_that_starts_after_a_silent_second_is_still_found() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(3);
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let mut at = Vec::new();
+        for k in 0..3000 {
+            let noise = if k < 1000 { 0.0 } else { 1e-5 * rng.sample::<f64, _>(rand_distr::StandardNormal) };
+            let est = obs.step(0.25 + noise, 0.0, &m, 1e-3);
+            if k == 999 || k == 1999 {
+                at.push(est);
+            }
+        }
+        assert!(at[0].noise_sigma_m < 1e-7 && at[0].bandwidth_rad_s == 500.0, "{:?}", at[0]);
+        // a second later: past the noisy threshold (without the clip's floor, still at 1.3 µm)
+        assert!(at[1].noise_sigma_m > 4e-6 && at[1].bandwidth_rad_s == 300.0, "{:?}", at[1]);
     }
 }

@@ -1,8 +1,7 @@
 //! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
 //! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
 //! once settled (and, on the steps, in overshoot and settling time), and its settled error within
-//! 1 mm, except on the one case the README's "Holding off the nominal case" names, which is held
-//! at what it measures now (with 25 % room for the seeds' and the platforms' spread).
+//! 1 mm.
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
@@ -12,11 +11,6 @@ use ehps_algorithms::sweep::{CaseKind, SweepOptions, SweepPlan};
 use ehps_protocol::AlgorithmId;
 
 const MM: f64 = 1e-3;
-
-/// Settled error of the cases the README names as not yet within 1 mm: (case, measured, mm).
-/// The load step that pulls: 1.7 times the least deviation full pump command could hold
-/// (`examples/load_step_bound.rs`: 0.67 mm, reacting one period after the step).
-const NOT_YET_WITHIN_1_MM: [(&str, f64); 1] = [("load-step-2kN", 1.16)];
 
 fn scenarios() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenarios")
@@ -67,10 +61,9 @@ fn every_named_case_holds_its_bound() {
                 format!("settling {:.3} s > PID's {:.3}", proposed.settling_time_s, pid.settling_time_s),
             );
         }
-        let bound_mm = NOT_YET_WITHIN_1_MM.iter().find(|c| c.0 == name).map_or(1.0, |c| 1.25 * c.1);
         check(
-            proposed.max_abs_error_settled_m <= bound_mm * MM,
-            format!("settled {:.2} mm > {bound_mm:.2} mm", mm(proposed.max_abs_error_settled_m)),
+            proposed.max_abs_error_settled_m <= MM,
+            format!("settled {:.2} mm > 1 mm", mm(proposed.max_abs_error_settled_m)),
         );
     }
     assert!(failures.is_empty(), "{failures:#?}");
