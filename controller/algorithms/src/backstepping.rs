@@ -303,7 +303,7 @@ impl BacksteppingConfig {
         if let Some(wd) = o.disturbance_bandwidth_rad_s {
             crate::error::require_positive("disturbance_observer", &[("disturbance_bandwidth_rad_s", wd)])?;
         }
-        o.noise_schedule.validate("disturbance_observer.noise_schedule")?;
+        o.noise_schedule.validate("disturbance_observer.noise_schedule", o.bandwidth_rad_s)?;
         self.acnn_outer.validate("acnn_outer")?;
         self.acnn_inner.validate("acnn_inner")
     }
@@ -574,19 +574,17 @@ impl<H: Hydraulics> Backstepping<H> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::observer::NoiseSchedule;
     use crate::rbf::RbfConfig;
     use crate::types::Reference;
 
     /// The spread of x3d over a second of a piston at rest on its reference, the position read
     /// toggling by one count (1 µm) each period, as a quantised sensor at rest does.
-    fn x3d_spread_at_rest(friction_from_reference: bool) -> f64 {
-        // the friction term's own jitter: without the observer, whose d̂ follows a count that
-        // toggles every period too (with it, x3d at the reference spreads by 21 N, at the
-        // observer's quiet-sensor ω of 500 rad/s)
+    fn x3d_spread_at_rest(friction_from_reference: bool, disturbance_observer: ObserverConfig) -> f64 {
         let config = BacksteppingConfig {
             friction_from_reference,
             gain_scheduling: false,
-            disturbance_observer: ObserverConfig::off(),
+            disturbance_observer,
             ..BacksteppingConfig::model_free()
         };
         let mechanics = Mechanics::nominal(&PlantParams::default());
@@ -608,9 +606,27 @@ mod tests {
     fn friction_at_the_reference_keeps_a_one_count_jitter_out_of_the_force_demand() {
         // at the estimate, b2·tanh(v̂/v_s) turns the differentiated count (a few tenths of a mm/s, v_s
         // = 1 mm/s) into tens of newtons; at the reference (at rest) it adds nothing
-        let (at_reference, at_estimate) = (x3d_spread_at_rest(true), x3d_spread_at_rest(false));
+        // (the friction term's own jitter: without the observer, whose d̂ follows the count too)
+        let (at_reference, at_estimate) =
+            (x3d_spread_at_rest(true, ObserverConfig::off()), x3d_spread_at_rest(false, ObserverConfig::off()));
         assert!(at_estimate > 20.0, "the estimate's friction term: {at_estimate:.1} N");
         assert!(at_reference < 0.5 * at_estimate, "{at_reference:.1} N against {at_estimate:.1} N");
+    }
+
+    #[test]
+    fn a_one_count_jitter_moves_the_force_demand_by_tens_of_newtons_through_the_observer() {
+        // A count toggling every period is a quiet sensor to the noise schedule (σ̂ ≈ 0.8 µm), so
+        // the observer runs at its fast ω and its d̂ follows the toggle: 21 N of x3d measured, a
+        // bound here so that a change of the schedule or of ω cannot quietly make it worse.
+        let with_observer = x3d_spread_at_rest(true, ObserverConfig::default());
+        assert!(with_observer < 25.0, "x3d spread {with_observer:.1} N");
+        // the fixed ω of before the schedule (400 rad/s) passed less of it
+        let fixed = ObserverConfig {
+            bandwidth_rad_s: 400.0,
+            noise_schedule: NoiseSchedule::off(),
+            ..ObserverConfig::default()
+        };
+        assert!(x3d_spread_at_rest(true, fixed) < with_observer);
     }
 
     #[test]
@@ -637,6 +653,8 @@ mod tests {
         assert!(e.contains("noise_schedule.noisy_sigma_m") && e.contains("above quiet_sigma_m"), "{e}");
         let e = refused("[proposed.backstepping.disturbance_observer]\nnoise_schedule = { time_constant_s = 0.0 }\n");
         assert!(e.contains("time_constant_s"), "{e}");
+        let e = refused("[proposed.backstepping.disturbance_observer]\nbandwidth_rad_s = 600.0\n");
+        assert!(e.contains("quiet_bandwidth_rad_s") && e.contains("at least"), "{e}");
         // off, its other settings are not looked at
         let off = "[proposed.backstepping.disturbance_observer]\nnoise_schedule = { quiet_bandwidth_rad_s = 0.0, time_constant_s = 0.0 }\n";
         assert!(crate::ControllerConfig::from_toml(off).is_ok());

@@ -37,6 +37,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::backstepping::Mechanics;
 
+/// Up to this ω·dt (the fastest pole's) the innovation is taken once a period and held.
+pub const HELD_INNOVATION_MAX_OMEGA_DT: f64 = 0.55;
+
 /// Settings of the observer.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -64,11 +67,16 @@ pub struct ObserverConfig {
 /// d̂ (and so into the force demand). Which trade is right depends on the sensor, which the
 /// controller measures as it runs: σ̂ from the second difference of the measured position,
 /// x_k − 2·x_{k−1} + x_{k−2}, whose variance is 6σ² for white noise and in which the motion itself
-/// is a·dt² (3 µm at 3 m/s² and 1 kHz). Each squared difference is clipped at 3² times the current
+/// is a·dt² (3 µm at the shaper's 3 m/s² and 1 kHz: as large as a σ of 1.2 µm, but it lasts tens
+/// of ms against the mean's 0.5 s). Each squared difference is clipped at 3² times the current
 /// estimate before it enters a first-order mean, so a load step's few large samples (and a stale
-/// frame's) barely move it. ω is `quiet_bandwidth_rad_s` for σ̂ ≤ `quiet_sigma_m`, the
-/// observer's `bandwidth_rad_s` for σ̂ ≥ `noisy_sigma_m`, and log-linear in σ̂ between; ω_d, when
-/// given, is scaled with it. The estimate starts at `noisy_sigma_m`, the slower setting.
+/// frame's) barely move it; a sample across periods of unequal length (a lost frame, a stall) is
+/// left out, since its difference is the motion's. The loop's own oscillation, if it had one,
+/// would count as noise and slow the observer. ω is `quiet_bandwidth_rad_s` for σ̂ ≤
+/// `quiet_sigma_m`, the observer's `bandwidth_rad_s` for σ̂ ≥ `noisy_sigma_m` (and for a σ̂ that
+/// is not a number), and log-linear in σ̂ between; ω_d, when given, is scaled with it. The prior
+/// σ̂ is `noisy_sigma_m`, but it only caps the first sample: the mean is the samples' own from
+/// there (their running mean until τ/dt of them).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct NoiseSchedule {
@@ -84,7 +92,7 @@ pub struct NoiseSchedule {
 
 impl Default for NoiseSchedule {
     fn default() -> Self {
-        // 500 rad/s is the fastest ω that keeps the innovation held over a 1 kHz period (ω·dt ≤ 0.5);
+        // 500 rad/s: ω·dt = 0.5 at 1 kHz, inside the held innovation's range (the observer's step);
         // 1.5 µm is five times the quantisation noise of a 1 µm sensor (σ = 0.29 µm), 4 µm well
         // under the noise case's 10 µm: the README's "Holding off the nominal case" has the trade
         Self { quiet_bandwidth_rad_s: 500.0, quiet_sigma_m: 1.5e-6, noisy_sigma_m: 4.0e-6, time_constant_s: 0.5 }
@@ -102,11 +110,20 @@ impl NoiseSchedule {
         self.quiet_bandwidth_rad_s > 0.0
     }
 
-    /// Checks the settings, naming the first one that is wrong.
-    pub fn validate(&self, what: &'static str) -> Result<(), crate::error::ControlError> {
+    /// Checks the settings, naming the first one that is wrong; `noisy_bandwidth_rad_s` is the
+    /// observer's own ω, which the quiet one must not be under.
+    pub fn validate(&self, what: &'static str, noisy_bandwidth_rad_s: f64) -> Result<(), crate::error::ControlError> {
         crate::error::require_non_negative(what, &[("quiet_bandwidth_rad_s", self.quiet_bandwidth_rad_s)])?;
         if !self.enabled() {
             return Ok(());
+        }
+        if self.quiet_bandwidth_rad_s < noisy_bandwidth_rad_s {
+            return Err(crate::error::ControlError::InvalidGain {
+                what,
+                name: "quiet_bandwidth_rad_s",
+                value: self.quiet_bandwidth_rad_s,
+                rule: "must be at least the observer's bandwidth_rad_s (the noisy sensor's ω), or 0 (no schedule)",
+            });
         }
         crate::error::require_positive(
             what,
@@ -129,7 +146,8 @@ impl NoiseSchedule {
 
     /// ω for a noise σ̂ and the observer's own (noisy-sensor) ω.
     pub fn bandwidth(&self, sigma_m: f64, noisy_bandwidth_rad_s: f64) -> f64 {
-        if !self.enabled() || sigma_m >= self.noisy_sigma_m {
+        // written so that a NaN σ̂ takes the slow ω
+        if !self.enabled() || !(sigma_m < self.noisy_sigma_m) {
             return noisy_bandwidth_rad_s;
         }
         if sigma_m <= self.quiet_sigma_m {
@@ -144,6 +162,8 @@ impl NoiseSchedule {
 #[derive(Debug, Clone)]
 struct NoiseEstimator {
     last: [Option<f64>; 2],
+    /// The period between `last[1]` and `last[0]`.
+    last_dt_s: Option<f64>,
     variance_m2: f64,
     /// The clip never goes below 3² times this: a sensor that read the same count for a while
     /// (σ̂ near 0) still learns a noise that starts later, within about a second.
@@ -155,6 +175,7 @@ impl NoiseEstimator {
     fn new(schedule: &NoiseSchedule) -> Self {
         Self {
             last: [None, None],
+            last_dt_s: None,
             variance_m2: schedule.noisy_sigma_m.powi(2),
             floor_m2: (0.1 * schedule.quiet_sigma_m).powi(2),
             samples: 0,
@@ -162,7 +183,11 @@ impl NoiseEstimator {
     }
 
     fn step(&mut self, x_m: f64, dt_s: f64, time_constant_s: f64) -> f64 {
-        if let [Some(x1), Some(x2)] = self.last {
+        if !(x_m.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
+            return self.variance_m2.sqrt(); // nothing to learn from; the observer holds too
+        }
+        let even = self.last_dt_s.is_some_and(|prev| (dt_s - prev).abs() <= 0.25 * prev);
+        if let ([Some(x1), Some(x2)], true) = (self.last, even) {
             let d2 = x_m - 2.0 * x1 + x2;
             let sample = (d2 * d2 / 6.0).min(9.0 * self.variance_m2.max(self.floor_m2));
             // the mean of the samples so far until there are τ/dt of them, then the first-order mean:
@@ -171,6 +196,7 @@ impl NoiseEstimator {
             let weight = (dt_s / (time_constant_s + dt_s)).max(1.0 / f64::from(self.samples));
             self.variance_m2 += weight * (sample - self.variance_m2);
         }
+        self.last_dt_s = self.last[0].map(|_| dt_s);
         self.last = [Some(x_m), self.last[0]];
         self.variance_m2.sqrt()
     }
@@ -204,6 +230,8 @@ impl ObserverConfig {
     /// (l1, l2, l3) placing the error poles at −ω, −ω, −ω_d: the characteristic polynomial
     /// s³ + l1·s² + l2·s + l3 = (s + ω)²·(s + ω_d). A position noise reaches d̂ through l3, so a
     /// slower ω_d lowers that noise in proportion, at the cost of a slower d̂.
+    /// These are the gains at the configured ω; with the noise schedule on, the observer's step
+    /// computes them at the scheduled one.
     pub fn gains(&self) -> (f64, f64, f64) {
         Self::gains_at(self.bandwidth_rad_s, self.disturbance_pole_rad_s())
     }
@@ -264,6 +292,14 @@ impl DisturbanceObserver {
     pub fn step(&mut self, x_m: f64, x3_n: f64, mechanics: &Mechanics, dt_s: f64) -> ObserverEstimate {
         let schedule = &self.config.noise_schedule;
         let Some(s) = self.state else {
+            if !x_m.is_finite() {
+                // no start yet: a NaN start would make x̂ NaN for good
+                return ObserverEstimate {
+                    x_m,
+                    bandwidth_rad_s: self.config.bandwidth_rad_s,
+                    ..ObserverEstimate::default()
+                };
+            }
             let sigma = if schedule.enabled() { self.noise.step(x_m, dt_s, schedule.time_constant_s) } else { 0.0 };
             let w = schedule.bandwidth(sigma, self.config.bandwidth_rad_s);
             let first = ObserverEstimate { x_m, v_m_s: 0.0, d_n: 0.0, bandwidth_rad_s: w, noise_sigma_m: sigma };
@@ -275,7 +311,11 @@ impl DisturbanceObserver {
         }
         let sigma = if schedule.enabled() { self.noise.step(x_m, dt_s, schedule.time_constant_s) } else { 0.0 };
         let w = schedule.bandwidth(sigma, self.config.bandwidth_rad_s);
-        let wd = self.config.disturbance_pole_rad_s() * w / self.config.bandwidth_rad_s;
+        let wd = if schedule.enabled() {
+            self.config.disturbance_pole_rad_s() * w / self.config.bandwidth_rad_s
+        } else {
+            self.config.disturbance_pole_rad_s()
+        };
         let (l1, l2, l3) = ObserverConfig::gains_at(w, wd);
         let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
         let h = dt_s / n;
@@ -284,13 +324,14 @@ impl DisturbanceObserver {
         // within the period would read as a lag: 0.4 mm at 0.09 m/s, measured)
         let eps = x_m - s.x_m;
         // A long period (a stalled bus loop measures dt, and stalls of several ms are seen)
-        // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.5
-        // (ω the faster of ω and ω_d, the scheduled one; 0.5 at 1 kHz and the quiet-sensor ω of
-        // 500 rad/s: just not past it, and any ω above 500 rad/s is past it at 1 kHz in normal
-        // running) the innovation is taken again each sub-step, a lag of a few tenths of a
-        // millimetre instead of a runaway (and worse tracking: the README has the figures).
+        // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.55
+        // (ω the faster of ω and ω_d, the scheduled one) the innovation is taken again each
+        // sub-step, a lag of a few tenths of a millimetre instead of a runaway (and worse
+        // tracking: the README has the figures). The quiet-sensor ω of 500 rad/s is 0.5 at
+        // 1 kHz; the 10 % above it is for a period measured a little long (a sender's clock,
+        // the µs rounding), which should not switch the observer's mode.
         let fastest_pole = w.max(wd);
-        let hold = fastest_pole * dt_s <= 0.5;
+        let hold = fastest_pole * dt_s <= HELD_INNOVATION_MAX_OMEGA_DT;
         let mut e = s;
         for _ in 0..n as usize {
             let eps = if hold { eps } else { x_m - e.x_m };
@@ -363,7 +404,8 @@ mod tests {
 
     #[test]
     fn a_long_period_does_not_make_it_diverge() {
-        // a 20 ms stall in a bus loop: ω·dt = 8, one plain Euler step of which flies off
+        // a 20 ms stall in a bus loop: ω·dt = 6 (the 1 mm toggle is a noisy sensor: ω = 300), one
+        // plain Euler step of which flies off
         let m = mechanics();
         let mut obs = DisturbanceObserver::new(ObserverConfig::default());
         obs.step(0.25, 0.0, &m, 1e-3);
@@ -462,7 +504,55 @@ mod tests {
             }
         }
         assert!(at[0].noise_sigma_m < 1e-7 && at[0].bandwidth_rad_s == 500.0, "{:?}", at[0]);
-        // a second later: past the noisy threshold (without the clip's floor, still at 1.3 µm)
+        // a second later: past the noisy threshold (with the clip's floor at 1e-18 m² instead, σ̂
+        // was still 1.3 µm here)
         assert!(at[1].noise_sigma_m > 4e-6 && at[1].bandwidth_rad_s == 300.0, "{:?}", at[1]);
+    }
+
+    #[test]
+    fn bad_samples_neither_start_the_observer_nor_move_the_noise_estimate() {
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        // a NaN first sample does not start it: the next, finite one does
+        assert!(obs.step(f64::NAN, 0.0, &m, 1e-3).x_m.is_nan());
+        let start = obs.step(0.25, 0.0, &m, 1e-3);
+        assert_eq!(start.x_m, 0.25);
+        let mut last = start;
+        for k in 0..2000 {
+            let x = 0.25 + 1e-6 * f64::from(k % 3 == 0);
+            last = obs.step(x, 0.0, &m, 1e-3);
+        }
+        let quiet = last;
+        for bad in [(f64::NAN, 1e-3), (f64::INFINITY, 1e-3), (0.25, 0.0), (0.25, -1e-3), (0.25, f64::NAN)] {
+            assert_eq!(obs.step(bad.0, 0.0, &m, bad.1), quiet, "{bad:?}");
+        }
+        assert!(quiet.noise_sigma_m.is_finite() && quiet.bandwidth_rad_s == 500.0, "{quiet:?}");
+        // and a NaN σ̂ (which the estimator never gives) would take the slow ω
+        assert_eq!(NoiseSchedule::default().bandwidth(f64::NAN, 300.0), 300.0);
+    }
+
+    #[test]
+    fn the_quiet_sensor_bandwidth_keeps_the_innovation_held_at_1_khz() {
+        // a period measured a microsecond long must not switch the observer's mode
+        let quiet = NoiseSchedule::default().quiet_bandwidth_rad_s;
+        for dt_s in [1.0e-3, 1.001e-3, 1.05e-3] {
+            assert!(quiet * dt_s <= HELD_INNOVATION_MAX_OMEGA_DT, "ω·dt = {}", quiet * dt_s);
+        }
+        assert!(quiet * 2e-3 > HELD_INNOVATION_MAX_OMEGA_DT, "a doubled period (a stall) is not held");
+    }
+
+    #[test]
+    fn a_period_of_another_length_is_left_out_of_the_noise_estimate() {
+        // a moving piston (0.1 m/s) on a quiet sensor, with every 50th period twice as long
+        let m = mechanics();
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let (mut t, mut last): (f64, _) = (0.0, ObserverEstimate::default());
+        for k in 0..3000 {
+            let dt = if k % 50 == 49 { 2e-3 } else { 1e-3 };
+            t += dt;
+            last = obs.step(((0.2 + 0.1 * t) / 1e-6).round() * 1e-6, 0.0, &m, dt);
+        }
+        // taken in, each long period's difference would be 100 µm
+        assert!(last.noise_sigma_m < 0.5e-6 && last.bandwidth_rad_s == 500.0, "{last:?}");
     }
 }

@@ -60,8 +60,7 @@ pub struct RbfConfig {
     /// Learned at full rate, an unknown 2 kN step wound f̂3 from −3·10⁴ to −2.9·10⁵ N/s within
     /// 15 ms and the command to +10 V, the wrong way, while the load pulled the piston out
     /// (2.96 mm; 1.16 mm with the limit at 200 N, case load-step-2kN, before the observer's noise
-    /// schedule). Errors within the limit,
-    /// which is what tracking leaves, are learned as before.
+    /// schedule). Errors within the limit, which is what tracking leaves, are learned as before.
     pub error_limit_n: f64,
 }
 

@@ -69,7 +69,7 @@ fn papers_scenario_at_10_khz_ranking_and_bars() {
     assert_bars("bsmc", &bsmc);
     assert_bars("proposed", &proposed);
     assert_near("bsmc", &bsmc, 1.93, 0.052, 0.120);
-    assert_near("proposed", &proposed, 1.48, 0.163, 0.092);
+    assert_near("proposed", &proposed, 1.48, 0.188, 0.093);
 }
 
 #[test]
@@ -81,7 +81,7 @@ fn at_the_bus_rate_with_quantised_sensors_the_bars_hold() {
     assert_bars("bsmc@1kHz", &bsmc);
     assert_bars("proposed@1kHz", &proposed);
     assert_near("bsmc@1kHz", &bsmc, 2.00, 0.157, 0.123);
-    assert_near("proposed@1kHz", &proposed, 1.52, 0.211, 0.096);
+    assert_near("proposed@1kHz", &proposed, 1.53, 0.192, 0.096);
     let pid = metrics(AlgorithmId::Pid, &s);
     assert!(pid.max_abs_error_m > proposed.max_abs_error_m);
 }
