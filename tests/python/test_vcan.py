@@ -332,4 +332,6 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     bound = {"plant": 3 * PERIOD + STALL_ALLOWANCE, "ctrl": float("inf")}
     for victim, d in delays.items():
         assert all(2.5 * PERIOD <= x <= bound[victim] for x in d), (victim, sorted(d))
-    assert all(n <= 5 for n in periods.values()), periods
+    # and at least one: the safe status goes out right after a period's Sensors frame, so a stop
+    # with none between the last command and it would be a stop before the plant's watchdog ran
+    assert all(1 <= n <= 5 for n in periods.values()), periods
