@@ -574,7 +574,7 @@ impl<H: Hydraulics> Backstepping<H> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::observer::NoiseSchedule;
+    use crate::noise_schedule::NoiseSchedule;
     use crate::rbf::RbfConfig;
     use crate::types::Reference;
 

@@ -3,8 +3,8 @@
 //! What it does: the paper's four controllers as plain structs whose `step(input, dt)` returns the
 //! command with the algorithm's internals ([`pid`], [`acpid`], [`backstepping`] for the adaptive
 //! BSMC and the proposed BSM-RBF), their building blocks ([`acnn`] eqs. 32–36, [`levant`]
-//! eq. 16, [`rbf`] eqs. 13–15 and 26–27, [`observer`] and [`shaper`], the mechanics' disturbance
-//! observer and the reference shaper the paper does not have), one enum to run any of them ([`algorithms`]), and the
+//! eq. 16, [`rbf`] eqs. 13–15 and 26–27, [`observer`] with its [`noise_schedule`], and [`shaper`], the
+//! mechanics' disturbance observer and the reference shaper the paper does not have), one enum to run any of them ([`algorithms`]), and the
 //! closed loop against the plant model on a virtual clock ([`study`], [`scenario`]), and the
 //! controller's bus node, a state machine handed frames and times ([`node`]).
 //!
@@ -21,6 +21,7 @@ mod drive_link;
 mod error;
 pub mod levant;
 pub mod node;
+pub mod noise_schedule;
 pub mod observer;
 pub mod pid;
 pub mod rbf;
