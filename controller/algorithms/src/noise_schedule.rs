@@ -92,8 +92,7 @@ impl NoiseSchedule {
 
     /// ω for a noise σ̂ and the observer's own (noisy-sensor) ω.
     pub fn bandwidth(&self, sigma_m: f64, noisy_bandwidth_rad_s: f64) -> f64 {
-        // written so that a NaN σ̂ takes the slow ω
-        if !self.enabled() || !(sigma_m < self.noisy_sigma_m) {
+        if !self.enabled() || sigma_m.is_nan() || sigma_m >= self.noisy_sigma_m {
             return noisy_bandwidth_rad_s;
         }
         if sigma_m <= self.quiet_sigma_m {

@@ -2,7 +2,7 @@
 //! the failures, the sweep's own timing; and as Markdown.
 //!
 //! Quantiles interpolate linearly between order statistics (numpy's default, "type 7"): the
-//! q-quantile of n sorted values is v[h] + (h − ⌊h⌋)·(v[⌊h⌋+1] − v[⌊h⌋]) with h = (n − 1)·q.
+//! q-quantile of n sorted values is `v[h] + (h − ⌊h⌋)·(v[⌊h⌋+1] − v[⌊h⌋])` with `h = (n − 1)·q`.
 //! Failed runs are counted and listed, never folded into the figures.
 //!
 //! What it does not do: measure the timing (the caller passes it in) or write files.
