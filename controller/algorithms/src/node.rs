@@ -112,7 +112,13 @@ impl ControllerIo {
     pub fn native(config: &ControllerNodeConfig) -> Result<Self, ControlError> {
         let sensors = SensorMap::native_at(config.ids.sensors)
             .and_then(|m| m.with_max_delta_counter(config.e2e.max_delta_counter))
-            .map_err(|e| ControlError::Config(e.to_string()))?;
+            .map_err(|e| match e {
+                // the node configuration's key, not the map's table, which the user never wrote
+                ehps_sensor_map::SensorMapError::BadMaxDeltaCounter { value, .. } => {
+                    ControlError::Config(format!("e2e.max_delta_counter = {value} is outside 1..=15"))
+                }
+                e => ControlError::Config(e.to_string()),
+            })?;
         Ok(Self { sensors, drive: DriveSpec::Native })
     }
 }
@@ -244,7 +250,16 @@ impl ControllerNode {
             ],
         )?;
         // bounded so that every deadline fits the runner's µs clock; the plant steps at 0.1 ms
-        crate::error::require_at_most("node", 1.0e4, "must be in (0, 10000] Hz", &[("rate_hz", config.rate_hz)])?;
+        crate::error::require_at_most("node", 1.0e4, "must be in [1, 10000] Hz", &[("rate_hz", config.rate_hz)])?;
+        if config.rate_hz < ehps_plant_model::MIN_RATE_HZ {
+            // a period beyond a second is no control loop, and 1e-300 Hz a deadline past the clock
+            return Err(ControlError::InvalidGain {
+                what: "node",
+                name: "rate_hz",
+                value: config.rate_hz,
+                rule: "must be in [1, 10000] Hz",
+            });
+        }
         crate::error::require_at_most(
             "node",
             3600.0,
@@ -954,9 +969,15 @@ mod tests {
         let (c, p) = (ControllerConfig::default(), PlantParams::default());
         let new = |config| ControllerNode::new(AlgorithmId::Pid, &c, &p, ReferenceSpec::default(), config, 1);
         assert!(new(ControllerNodeConfig { rate_hz: 1e9, ..config(None) }).is_err());
+        assert!(new(ControllerNodeConfig { rate_hz: 0.5, ..config(None) }).is_err());
+        assert!(new(ControllerNodeConfig { rate_hz: 1e-300, ..config(None) }).is_err());
         assert!(new(ControllerNodeConfig { lockstep_timeout_s: 1e300, ..config(None) }).is_err());
         assert!(new(ControllerNodeConfig { status_period_s: f64::INFINITY, ..config(None) }).is_err());
         assert!(new(config(None)).is_ok());
+        // named by the node configuration's key, not by the sensor map's table
+        let e2e = ehps_protocol::E2eConfig { max_delta_counter: 0 };
+        let e = ControllerIo::native(&ControllerNodeConfig { e2e, ..config(None) }).unwrap_err().to_string();
+        assert_eq!(e, "e2e.max_delta_counter = 0 is outside 1..=15");
     }
 
     #[test]

@@ -40,7 +40,8 @@ pub enum ReferenceSpec {
     },
     /// A `t,x` CSV (s, m), linearly interpolated; the path is read by the binary.
     Csv {
-        /// Path of the CSV, relative to the working directory.
+        /// Path of the CSV; a relative one is relative to the scenario file (or, in a sweep spec,
+        /// to the spec).
         path: std::path::PathBuf,
     },
     /// Points (t, x) already loaded (what `Csv` becomes).
@@ -107,7 +108,9 @@ impl ReferenceSpec {
         let mut points = Vec::new();
         for (i, line) in text.lines().enumerate() {
             let line = line.trim();
-            if line.is_empty() || (i == 0 && line.replace(' ', "") == "t,x") {
+            // a header is a first line whose first field is not a number (`t,x`, `time_s,x_m`)
+            let header = i == 0 && line.split(',').next().is_some_and(|f| f.trim().parse::<f64>().is_err());
+            if line.is_empty() || header {
                 continue;
             }
             let bad = |why: &str| ControlError::Scenario(format!("reference CSV line {}: {why}", i + 1));
@@ -188,6 +191,11 @@ impl LoadProfile {
     }
 }
 
+/// Every time and value finite, and the times in order (equal times allowed: the later wins).
+fn finite_and_sorted(steps: &[TimedValue]) -> bool {
+    steps.iter().all(|v| v.t_s.is_finite() && v.value.is_finite()) && steps.windows(2).all(|w| w[0].t_s <= w[1].t_s)
+}
+
 /// A closed-loop scenario.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -249,7 +257,25 @@ impl Scenario {
                 return Err(ControlError::Scenario(format!("reference.period_s = {period_s} must be > 0")));
             }
         }
+        if self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.duration_s * self.rate_hz < 1.0 - 1e-9 {
+            // shorter than one control period, a run has no step to take and nothing to report
+            return Err(ControlError::Scenario(format!(
+                "duration_s = {} is shorter than one control period (1/rate_hz = {} s)",
+                self.duration_s,
+                1.0 / self.rate_hz
+            )));
+        }
         self.reference.check_loaded()?;
+        if let ReferenceSpec::Steps { initial_m, steps } = &self.reference {
+            // a NaN step would pass the span check below (min and max skip NaN), and steps out
+            // of order are never reached (`at` takes them in order)
+            if !(initial_m.is_finite() && finite_and_sorted(steps)) {
+                return Err(ControlError::Scenario(
+                    "reference: initial_m and every step's t_s and value must be finite, and the steps sorted by t_s"
+                        .into(),
+                ));
+            }
+        }
         let (lo, hi) = self.reference.span();
         if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
             return Err(ControlError::Scenario(format!(
@@ -260,6 +286,15 @@ impl Scenario {
             if !(period_s.is_finite() && *period_s > 0.0) {
                 return Err(ControlError::Scenario(format!("load.period_s = {period_s} must be > 0")));
             }
+        }
+        let load_ok = match &self.load {
+            LoadProfile::FromPlant => true, // the plant parameters' F_ext, validated with them
+            LoadProfile::Constant { f_ext_n } => f_ext_n.is_finite(),
+            LoadProfile::Steps { initial_n, steps } => initial_n.is_finite() && finite_and_sorted(steps),
+            LoadProfile::Sine { offset_n, amplitude_n, .. } => offset_n.is_finite() && amplitude_n.is_finite(),
+        };
+        if !load_ok {
+            return Err(ControlError::Scenario("load: every value must be finite, and the steps sorted by t_s".into()));
         }
         if self.delay_periods > MAX_DELAY_PERIODS {
             return Err(ControlError::Scenario(format!(
@@ -319,6 +354,41 @@ mod tests {
     }
 
     #[test]
+    fn non_finite_or_unsorted_steps_and_loads_and_a_run_shorter_than_a_period_are_refused() {
+        let steps = |v: &[(f64, f64)]| v.iter().map(|&(t_s, value)| TimedValue { t_s, value }).collect::<Vec<_>>();
+        let with_ref = |initial_m: f64, s: &[(f64, f64)]| Scenario {
+            reference: ReferenceSpec::Steps { initial_m, steps: steps(s) },
+            ..Scenario::default()
+        };
+        assert!(with_ref(0.25, &[(1.0, 0.3), (1.0, 0.2), (2.0, 0.3)]).validate(0.5).is_ok());
+        for bad in [
+            with_ref(0.25, &[(0.1, f64::NAN)]),
+            with_ref(0.25, &[(f64::NAN, 0.3)]),
+            with_ref(f64::NAN, &[]),
+            with_ref(0.25, &[(0.3, 0.3), (0.1, 0.2)]),
+        ] {
+            let e = bad.validate(0.5).unwrap_err().to_string();
+            assert!(e.contains("reference") && e.contains("sorted"), "{e}");
+        }
+        let with_load = |load: LoadProfile| Scenario { load, ..Scenario::default() };
+        assert!(with_load(LoadProfile::Constant { f_ext_n: 2.0e3 }).validate(0.5).is_ok());
+        for bad in [
+            LoadProfile::Constant { f_ext_n: f64::NAN },
+            LoadProfile::Constant { f_ext_n: f64::INFINITY },
+            LoadProfile::Steps { initial_n: 0.0, steps: steps(&[(1.0, f64::NAN)]) },
+            LoadProfile::Steps { initial_n: 0.0, steps: steps(&[(2.0, 1.0), (1.0, 2.0)]) },
+            LoadProfile::Sine { offset_n: f64::NAN, amplitude_n: 1.0, period_s: 1.0 },
+        ] {
+            let e = with_load(bad).validate(0.5).unwrap_err().to_string();
+            assert!(e.contains("load"), "{e}");
+        }
+        let short = Scenario { duration_s: 0.5e-3, rate_hz: 1000.0, ..Scenario::default() };
+        let e = short.validate(0.5).unwrap_err().to_string();
+        assert!(e.contains("shorter than one control period"), "{e}");
+        assert!(Scenario { duration_s: 1.0e-3, ..short }.validate(0.5).is_ok(), "one period is a run");
+    }
+
+    #[test]
     fn csv_tables_interpolate() {
         let t = ReferenceSpec::table_from_csv("t,x\n0,0.2\n1,0.3\n").unwrap();
         let r = t.at(0.5);
@@ -326,5 +396,9 @@ mod tests {
         assert_eq!(t.at(5.0).x_m, 0.3);
         assert!(ReferenceSpec::table_from_csv("t,x\n1,0.2\n0,0.3\n").is_err());
         assert!(ReferenceSpec::table_from_csv("t,x\n0,abc\n").is_err());
+        // any header naming its columns, and none
+        assert_eq!(ReferenceSpec::table_from_csv("time_s,x_m\n0,0.2\n1,0.3\n").unwrap(), t);
+        assert_eq!(ReferenceSpec::table_from_csv("0,0.2\n1,0.3\n").unwrap(), t);
+        assert!(ReferenceSpec::table_from_csv("0,0.2\nt,x\n").is_err(), "a header only on the first line");
     }
 }

@@ -13,15 +13,21 @@ use crate::PlantError;
 /// The step of the specification, 0.1 ms.
 pub const DEFAULT_STEP_S: f64 = 1.0e-4;
 
-/// Plant steps of [`DEFAULT_STEP_S`] per control period at `rate_hz`: the rate must divide
-/// 10 kHz by a whole number, so that every period is a whole number of steps.
+/// Lowest control rate: a period of at most a second (10 000 plant steps). Below it a period's
+/// integration would be a loop of up to `usize::MAX` steps (a rate of 1e-300 Hz), which no
+/// signal interrupts.
+pub const MIN_RATE_HZ: f64 = 1.0;
+
+/// Plant steps of [`DEFAULT_STEP_S`] per control period at `rate_hz`: the rate must be at least
+/// [`MIN_RATE_HZ`] and divide 10 kHz by a whole number, so that every period is a whole number of
+/// steps.
 pub fn steps_per_period(rate_hz: f64) -> Result<usize, PlantError> {
     let n = 1.0 / (rate_hz * DEFAULT_STEP_S);
-    if !(rate_hz.is_finite() && rate_hz > 0.0) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
+    if !(rate_hz.is_finite() && rate_hz >= MIN_RATE_HZ) || n < 1.0 - 1e-9 || (n - n.round()).abs() > 1e-6 {
         return Err(PlantError::InvalidParameter {
             name: "rate_hz",
             value: rate_hz,
-            rule: "must divide 10000 Hz (the plant's 0.1 ms step) by a whole number",
+            rule: "must be at least 1 Hz and divide 10000 Hz (the plant's 0.1 ms step) by a whole number",
         });
     }
     Ok(n.round() as usize)
@@ -129,6 +135,15 @@ impl Plant {
 mod tests {
     use super::*;
     use crate::PlantParams;
+
+    #[test]
+    fn rates_below_one_hertz_or_not_dividing_ten_kilohertz_are_refused() {
+        assert_eq!(steps_per_period(1000.0).unwrap(), 10);
+        assert_eq!(steps_per_period(1.0).unwrap(), 10_000);
+        for bad in [0.5, 1e-300, 0.0, -1000.0, 3000.0, 20_000.0, f64::NAN, f64::INFINITY] {
+            assert!(steps_per_period(bad).is_err(), "{bad}");
+        }
+    }
 
     /// The plant's array RK4 is the generic [`rk4_step`] of [`Model::derivative`] (with the same
     /// end stops after it), bit for bit: through the stroke, into both stops and out again.

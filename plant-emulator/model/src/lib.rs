@@ -25,7 +25,7 @@ mod params;
 mod sensor;
 
 pub use error::PlantError;
-pub use integrator::{rk4_step, saturate, steps_per_period, Plant, DEFAULT_STEP_S};
+pub use integrator::{rk4_step, saturate, steps_per_period, Plant, DEFAULT_STEP_S, MIN_RATE_HZ};
 pub use model::{ChamberTerms, Model, PlantState};
 pub use params::PlantParams;
 pub use sensor::{SensorConfig, SensorModel};

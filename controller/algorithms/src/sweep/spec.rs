@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 
 use super::montecarlo::MonteCarloSpec;
 use crate::algorithms::merge_toml;
-use crate::scenario::{LoadProfile, ReferenceSpec, Scenario};
+use crate::scenario::{ReferenceSpec, Scenario};
 use crate::study::StudySetup;
 use crate::ControlError;
 
@@ -222,22 +222,6 @@ pub(crate) fn check_setup(setup: &StudySetup) -> Result<(), String> {
     s.validate(setup.plant.l_m).map_err(|e| e.to_string())?;
     s.plant_steps_per_period().map_err(|e| e.to_string())?;
     SensorModel::new(s.sensors.clone()).map_err(|e| format!("sensors: {e}"))?;
-    let finite_steps =
-        |steps: &[crate::scenario::TimedValue]| steps.iter().all(|v| v.t_s.is_finite() && v.value.is_finite());
-    let load_ok = match &s.load {
-        LoadProfile::FromPlant => true,
-        LoadProfile::Constant { f_ext_n } => f_ext_n.is_finite(),
-        LoadProfile::Steps { initial_n, steps } => initial_n.is_finite() && finite_steps(steps),
-        LoadProfile::Sine { offset_n, amplitude_n, .. } => offset_n.is_finite() && amplitude_n.is_finite(),
-    };
-    if !load_ok {
-        return Err("load: every value must be finite".into());
-    }
-    if let ReferenceSpec::Steps { steps, .. } = &s.reference {
-        if !finite_steps(steps) || steps.windows(2).any(|w| w[0].t_s > w[1].t_s) {
-            return Err("reference: steps must be finite and sorted by t_s".into());
-        }
-    }
     Ok(())
 }
 

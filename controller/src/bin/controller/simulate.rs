@@ -35,7 +35,7 @@ pub struct SimulateArgs {
     /// Simulated time in s (overrides the scenario).
     #[arg(long)]
     duration: Option<f64>,
-    /// Controller rate in Hz, dividing 10 000 (overrides the scenario).
+    /// Controller rate in Hz, at least 1 and dividing 10 000 (overrides the scenario).
     #[arg(long)]
     rate: Option<f64>,
     /// Seed of the random draws (overrides the scenario).
@@ -53,11 +53,16 @@ struct MetricsJson {
     wall_time_s: f64,
 }
 
-/// The scenario file (or the paper's), with a CSV reference read in.
+/// The scenario file (or the paper's), with a CSV reference read in: a relative CSV path is
+/// relative to the scenario file, as a sweep spec's paths are to the spec.
 pub fn load_scenario(path: Option<&Path>) -> anyhow::Result<Scenario> {
     let mut scenario = load_or_default(path, "scenario", Scenario::from_toml)?;
-    if let ReferenceSpec::Csv { path } = &scenario.reference {
-        scenario.reference = load_or_default(Some(path), "reference CSV", ReferenceSpec::table_from_csv)?;
+    if let ReferenceSpec::Csv { path: csv } = &scenario.reference {
+        let csv = match path.and_then(Path::parent) {
+            Some(dir) if csv.is_relative() => dir.join(csv),
+            _ => csv.clone(),
+        };
+        scenario.reference = load_or_default(Some(&csv), "reference CSV", ReferenceSpec::table_from_csv)?;
     }
     Ok(scenario)
 }
@@ -171,7 +176,7 @@ fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId]) -
 /// `controller simulate`.
 pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let setup = setup(args)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    ehps_cli::create_output_dir(&args.out)?;
     let algorithms = args.algorithm.algorithms();
     let mut results = BTreeMap::new();
     let mut series = Vec::new();
