@@ -143,8 +143,39 @@ impl AcnnConfig {
                 ("input_limit", self.input_limit),
                 ("update_period_s", self.update_period_s),
                 ("gain_max", self.gain_max),
+                ("max_kernel_step", self.max_kernel_step),
             ],
         )?;
+        // rates, rewards and the exploration act with their sign: a negative one climbs the
+        // gradient it should descend
+        crate::error::require_non_negative(
+            what,
+            &[
+                ("zeta_a", self.zeta_a),
+                ("zeta_c", self.zeta_c),
+                ("zeta_mu", self.zeta_mu),
+                ("zeta_sigma", self.zeta_sigma),
+                ("epsilon", self.epsilon),
+                ("alpha", self.alpha),
+                ("beta", self.beta),
+                ("gamma", self.gamma),
+                ("gain_scale", self.gain_scale),
+                ("exploration", self.exploration),
+            ],
+        )?;
+        crate::error::require_finite(
+            what,
+            &[("mu_init", self.mu_init), ("w_init", self.w_init), ("v_init", self.v_init)],
+        )?;
+        if self.sigma_min > self.sigma_max {
+            // the widths are clamped to [sigma_min, sigma_max] as the network learns
+            return Err(crate::ControlError::InvalidGain {
+                what,
+                name: "sigma_min",
+                value: self.sigma_min,
+                rule: "must be at most sigma_max",
+            });
+        }
         if !(self.gain_min >= 0.0 && self.gain_min <= 1.0 && self.gain_max >= 1.0) {
             return Err(crate::ControlError::InvalidGain {
                 what,

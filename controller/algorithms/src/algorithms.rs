@@ -99,16 +99,7 @@ impl ControllerConfig {
         self.acpid.acnn.validate("acpid.acnn")?;
         self.bsmc.validate()?;
         self.proposed.backstepping.validate()?;
-        let r = &self.proposed.rbf;
-        if !(r.g3_min > 0.0 && r.g3_max > r.g3_min && r.g3_scale > 0.0 && r.force_scale_n > 0.0 && r.width > 0.0) {
-            return Err(ControlError::InvalidGain {
-                what: "proposed.rbf",
-                name: "g3_min",
-                value: r.g3_min,
-                rule: "needs 0 < g3_min < g3_max and positive g3_scale, force_scale_n, width",
-            });
-        }
-        crate::error::require_non_negative("proposed.rbf", &[("error_limit_n", r.error_limit_n)])?;
+        self.proposed.rbf.validate("proposed.rbf")?;
         Ok(())
     }
 }

@@ -304,6 +304,20 @@ impl BacksteppingConfig {
             crate::error::require_positive("disturbance_observer", &[("disturbance_bandwidth_rad_s", wd)])?;
         }
         o.noise_schedule.validate("disturbance_observer.noise_schedule", o.bandwidth_rad_s)?;
+        let sh = &self.shaper;
+        if sh.enabled {
+            // each bounds the approach (|ε̇| ≤ v_max, |ε̈| ≤ a_max) or sets its speed: a negative
+            // one turns the approach around, a NaN stops every comparison
+            crate::error::require_positive(
+                "shaper",
+                &[
+                    ("v_max_m_s", sh.v_max_m_s),
+                    ("a_max_m_s2", sh.a_max_m_s2),
+                    ("omega_rad_s", sh.omega_rad_s),
+                    ("k_v_per_s", sh.k_v_per_s),
+                ],
+            )?;
+        }
         self.acnn_outer.validate("acnn_outer")?;
         self.acnn_inner.validate("acnn_inner")
     }
@@ -658,5 +672,104 @@ mod tests {
         // off, its other settings are not looked at
         let off = "[proposed.backstepping.disturbance_observer]\nnoise_schedule = { quiet_bandwidth_rad_s = 0.0, time_constant_s = 0.0 }\n";
         assert!(crate::ControllerConfig::from_toml(off).is_ok());
+    }
+
+    /// Values that used to pass and then panicked in a `clamp` mid-run (min > max, or NaN), or
+    /// ran silently wrong (a NaN ĝ3 read as 1, the command at +10 V throughout).
+    #[test]
+    fn network_shaper_and_rbf_values_that_would_panic_or_mislead_are_refused_by_name() {
+        let refused = |text: &str| crate::ControllerConfig::from_toml(text).unwrap_err().to_string();
+        for (text, name) in [
+            (
+                "[acpid.acnn]
+max_kernel_step = -0.01
+",
+                "acpid.acnn.max_kernel_step",
+            ),
+            (
+                "[acpid.acnn]
+max_kernel_step = nan
+",
+                "acpid.acnn.max_kernel_step",
+            ),
+            (
+                "[proposed.backstepping.acnn_outer]
+sigma_min = 1.0
+sigma_max = 0.5
+",
+                "acnn_outer.sigma_min",
+            ),
+            (
+                "[bsmc.acnn_inner]
+zeta_a = -0.5
+",
+                "acnn_inner.zeta_a",
+            ),
+            (
+                "[bsmc.acnn_inner]
+v_init = inf
+",
+                "acnn_inner.v_init",
+            ),
+            (
+                "[proposed.backstepping.shaper]
+a_max_m_s2 = -3.0
+",
+                "shaper.a_max_m_s2",
+            ),
+            (
+                "[proposed.backstepping.shaper]
+v_max_m_s = nan
+",
+                "shaper.v_max_m_s",
+            ),
+            (
+                "[proposed.rbf]
+g3_max = inf
+g3_scale = inf
+",
+                "proposed.rbf.g3_scale",
+            ),
+            (
+                "[proposed.rbf]
+g3_initial = nan
+",
+                "proposed.rbf.g3_initial",
+            ),
+            (
+                "[proposed.rbf]
+x_half_range_m = 0.0
+",
+                "proposed.rbf.x_half_range_m",
+            ),
+            (
+                "[proposed.rbf]
+g3_max = 4.0e3
+",
+                "proposed.rbf.g3_max",
+            ),
+            (
+                "[proposed.rbf]
+gamma_f = -0.5
+",
+                "proposed.rbf.gamma_f",
+            ),
+        ] {
+            let e = refused(text);
+            assert!(e.contains(name), "{text}: {e}");
+        }
+        // off, the shaper's settings are not looked at
+        assert!(crate::ControllerConfig::from_toml(
+            "[proposed.backstepping.shaper]
+enabled = false
+a_max_m_s2 = -3.0
+"
+        )
+        .is_ok());
+        assert!(crate::ControllerConfig::from_toml(
+            &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/proposed-paper-design.toml"))
+                .unwrap()
+        )
+        .is_ok());
     }
 }

@@ -47,6 +47,11 @@ pub(crate) fn require_non_negative(what: &'static str, values: &[(&'static str, 
     require(what, values, |v| v >= 0.0, "must be >= 0")
 }
 
+/// Fails with [`ControlError::InvalidGain`] for the first value that is not finite.
+pub(crate) fn require_finite(what: &'static str, values: &[(&'static str, f64)]) -> Result<(), ControlError> {
+    require(what, values, |_| true, "must be finite")
+}
+
 fn require(
     what: &'static str,
     values: &[(&'static str, f64)],

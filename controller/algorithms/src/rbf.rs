@@ -92,6 +92,46 @@ impl RbfConfig {
     pub fn paper() -> Self {
         Self { error_limit_n: 0.0, ..Self::default() }
     }
+
+    /// Checks every value before use: scales and ranges divide, so they must be positive, and
+    /// the projection range must be one.
+    pub fn validate(&self, what: &'static str) -> Result<(), crate::ControlError> {
+        crate::error::require_positive(
+            what,
+            &[
+                ("width", self.width),
+                ("x_half_range_m", self.x_half_range_m),
+                ("v_half_range_m_s", self.v_half_range_m_s),
+                ("f3_scale_n_s", self.f3_scale_n_s),
+                ("g3_scale", self.g3_scale),
+                ("g3_initial", self.g3_initial),
+                ("g3_min", self.g3_min),
+                ("g3_max", self.g3_max),
+                ("force_scale_n", self.force_scale_n),
+                ("u_scale_v", self.u_scale_v),
+            ],
+        )?;
+        crate::error::require_non_negative(
+            what,
+            &[
+                ("gamma_f", self.gamma_f),
+                ("gamma_g", self.gamma_g),
+                ("xi_f", self.xi_f),
+                ("xi_g", self.xi_g),
+                ("error_limit_n", self.error_limit_n),
+            ],
+        )?;
+        crate::error::require_finite(what, &[("x_centre_m", self.x_centre_m)])?;
+        if self.g3_max <= self.g3_min {
+            return Err(crate::ControlError::InvalidGain {
+                what,
+                name: "g3_max",
+                value: self.g3_max,
+                rule: "must be above g3_min (ĝ3 is projected onto [g3_min, g3_max])",
+            });
+        }
+        Ok(())
+    }
 }
 
 /// The two adaptive networks.
