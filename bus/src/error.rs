@@ -4,7 +4,7 @@
 #[derive(Debug, thiserror::Error)]
 pub enum BusError {
     /// The interface could not be opened (missing, down, no permission); the text says which.
-    #[error("cannot open CAN interface {interface}: {source} (is it up? `ip link set {interface} up`)")]
+    #[error("cannot open CAN interface {interface}: {source} ({})", open_hint(interface, source))]
     Open {
         /// Interface name.
         interface: String,
@@ -72,5 +72,35 @@ impl BusError {
     /// wants time, a lagging in-process receiver has already lost what it lost.
     pub fn needs_reopen(&self) -> bool {
         matches!(self, BusError::Io { .. })
+    }
+}
+
+/// What to try for an interface that would not open: a missing one is created (or the name is
+/// wrong), one that exists is brought up, or the user lacks the right to open it.
+fn open_hint(interface: &str, source: &std::io::Error) -> String {
+    match source.raw_os_error() {
+        // ENODEV: no interface of that name
+        Some(19) => format!(
+            "no interface of that name: check `ip link show`; a virtual one is made with \
+             `ip link add dev {interface} type vcan && ip link set {interface} up` (module vcan)"
+        ),
+        // EACCES, EPERM
+        Some(13) | Some(1) => "not permitted: run with CAP_NET_RAW (or as root)".to_string(),
+        _ => format!("is it up? `ip link set {interface} up`"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_open_error_says_what_to_try() {
+        let open =
+            |errno| BusError::Open { interface: "vcan0".into(), source: std::io::Error::from_raw_os_error(errno) };
+        let missing = open(19).to_string();
+        assert!(missing.contains("ip link add dev vcan0 type vcan"), "{missing}");
+        assert!(open(1).to_string().contains("CAP_NET_RAW"));
+        assert!(open(100).to_string().contains("ip link set vcan0 up"));
     }
 }

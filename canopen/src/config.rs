@@ -180,6 +180,9 @@ impl Default for DriveConfig {
     }
 }
 
+/// Longest time a drive configuration may give (a timeout or a heartbeat period), s.
+pub const MAX_TIME_S: f64 = 3600.0;
+
 /// Seconds to whole microseconds (validated times are positive and finite).
 pub(crate) fn us(s: f64) -> u64 {
     (s * 1e6).round() as u64
@@ -217,8 +220,10 @@ impl DriveConfig {
             ("boot_timeout_s", self.boot_timeout_s),
             ("transition_timeout_s", self.transition_timeout_s),
         ] {
-            if !(s.is_finite() && s > 0.0) {
-                return err(format!("{key} = {s} must be a finite time > 0 s"));
+            // at most an hour, as the node configurations' periods: a deadline is now + this in
+            // µs, and 1e14 s saturated to u64::MAX and wrapped, a timeout at once
+            if !(s.is_finite() && s > 0.0 && s <= MAX_TIME_S) {
+                return err(format!("{key} = {s} must be a time in (0, {MAX_TIME_S}] s"));
             }
         }
         // 0x1017 and the time field of 0x1016:01 are UNSIGNED16 milliseconds; 0 would disable them.
@@ -294,7 +299,8 @@ mod tests {
         assert!(bad(|c| c.master_node_id = 4).contains("node_id and master_node_id are both 4"));
         assert!(bad(|c| c.velocity_units_per_rad_s = f64::NAN).contains("velocity_units_per_rad_s = NaN"));
         assert!(bad(|c| c.velocity_units_per_rad_s = 0.0).contains("velocity_units_per_rad_s = 0"));
-        assert!(bad(|c| c.sdo_timeout_s = -1.0).contains("sdo_timeout_s = -1 must be a finite time"));
+        assert!(bad(|c| c.sdo_timeout_s = -1.0).contains("sdo_timeout_s = -1 must be a time in (0, 3600] s"));
+        assert!(bad(|c| c.boot_timeout_s = 1e14).contains("boot_timeout_s = 100000000000000 must be a time"));
         assert!(bad(|c| c.boot_timeout_s = f64::INFINITY).contains("boot_timeout_s = inf"));
         assert!(
             bad(|c| c.heartbeat_timeout_s = 0.1).contains("heartbeat_timeout_s = 0.1 must exceed master_heartbeat_s")

@@ -19,7 +19,9 @@ pub struct BusArgs {
     /// CAN interface (`vcan0`, `can0`, …).
     #[arg(long, value_name = "IFACE")]
     pub bus: String,
-    /// Record every frame sent and received, in candump's log format (`candump -L`).
+    /// Record every frame sent and received, in candump's log format (`candump -L`), as this
+    /// node sent and received them: with `--faults`, sent frames before the injector and received
+    /// ones after it (a capture of what the bus carried is `candump -L` on the interface).
     #[arg(long, value_name = "FILE.log")]
     pub record: Option<PathBuf>,
     /// Inject faults into the traffic (TOML: side = "send" or "receive", drop, duplicate, corrupt,

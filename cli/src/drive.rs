@@ -31,7 +31,8 @@ pub struct DriveArgs {
     pub drive_config: Option<PathBuf>,
     /// Which signals of the user's DBC are the position and the two chamber pressures (TOML:
     /// `dbc = "…"`, `[position]`, `[p1]`, `[p2]` with message and signal; see
-    /// config/sensor-map-rig.toml); default the native `Sensors` frame.
+    /// config/sensor-map-rig.toml); default the native `Sensors` frame. The plant emulator
+    /// sends the user's frames only as the CANopen rig, with `--drive cia402`.
     #[arg(long, value_name = "MAP.toml")]
     pub sensor_map: Option<PathBuf>,
 }

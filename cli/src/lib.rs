@@ -71,6 +71,16 @@ pub enum AlgorithmArg {
     All,
 }
 
+/// The parser of `--algorithm` where one algorithm runs (`controller run`, `gateway demo`,
+/// `gateway soak`): the protocol's four names without `all`, so that `--help` offers only what
+/// is accepted. Use as `#[arg(long, value_parser = ehps_cli::one_algorithm())]`.
+pub fn one_algorithm() -> impl clap::builder::TypedValueParser<Value = AlgorithmArg> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(AlgorithmId::ALL.map(AlgorithmId::name))
+        // the possible values are the protocol's names, each a variant
+        .map(|name| <AlgorithmArg as clap::ValueEnum>::from_str(&name, false).unwrap_or(AlgorithmArg::Proposed))
+}
+
 impl AlgorithmArg {
     /// The algorithms named.
     pub fn algorithms(self) -> Vec<AlgorithmId> {
@@ -136,6 +146,21 @@ pub fn load_or_default<T: Default, E: std::fmt::Display>(
         None => Ok(T::default()),
         Some(p) => parse(&read_input(p, what)?).map_err(|e| usage(format!("{}: {e}", p.display()))),
     }
+}
+
+/// Creates an output directory the user named (`--out`) and any missing parents; one that cannot
+/// be created (a path under a file, a read-only place) is the user's to fix: a usage error.
+pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| {
+        usage(format!("--out {}: cannot create it: {e} (check the path and its permissions)", dir.display()))
+    })
+}
+
+/// Creates an output file the user named; one that cannot be created is a usage error, as
+/// [`create_output_dir`].
+pub fn create_output_file(path: &std::path::Path) -> anyhow::Result<std::fs::File> {
+    std::fs::File::create(path)
+        .map_err(|e| usage(format!("{}: cannot create it: {e} (check the path and its permissions)", path.display())))
 }
 
 /// Reads a file for configuration or input; a missing or unreadable file is a usage error.

@@ -5,5 +5,7 @@
 //! What it does not do: control. The algorithms, the controller's bus node and the closed loop on
 //! a virtual clock are `ehps-algorithms`, which has no IO; this crate writes files.
 
+#![cfg_attr(test, allow(clippy::unwrap_used))]
+
 pub mod figures;
 pub mod sweep_figures;

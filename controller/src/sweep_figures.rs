@@ -78,8 +78,13 @@ where
     DB::ErrorType: 'static,
 {
     root.fill(&WHITE).map_err(err)?;
-    let positive: Vec<f64> =
-        data.iter().flat_map(|d| d.values.iter().copied()).filter(|v| v.is_finite() && *v > 0.0).collect();
+    // values beyond PLOTTED_MAX are off the axis (an axis up to 1e308·2 overflows, and plotters
+    // then searches its key points forever)
+    let positive: Vec<f64> = data
+        .iter()
+        .flat_map(|d| d.values.iter().copied())
+        .filter(|v| v.is_finite() && *v > 0.0 && *v <= PLOTTED_MAX)
+        .collect();
     let hi = positive.iter().copied().fold(f64::MIN_POSITIVE, f64::max);
     let lo = positive.iter().copied().fold(hi, f64::min);
     // a log axis shows no zero: zeros sit at the floor
@@ -166,6 +171,9 @@ fn envelope(points: &[TrajectoryPoint], value: impl Fn(&TrajectoryPoint) -> f64,
 
 type Series<'a> = (&'a str, RGBColor, Vec<(f64, f64)>);
 
+/// Largest magnitude an axis is sized for; what lies beyond is drawn off the chart.
+const PLOTTED_MAX: f64 = 1.0e100;
+
 fn panel<DB: DrawingBackend>(
     area: &DrawingArea<DB, Shift>,
     title: &str,
@@ -178,7 +186,7 @@ where
     let t_max = series.iter().flat_map(|s| s.2.last()).map(|p| p.0).fold(1e-3, f64::max);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (_, _, points) in series {
-        for p in points {
+        for p in points.iter().filter(|p| p.1.abs() <= PLOTTED_MAX) {
             lo = lo.min(p.1);
             hi = hi.max(p.1);
         }
@@ -275,5 +283,33 @@ mod tests {
         assert!(e.len() <= 1002);
         assert!(e.iter().any(|p| p.1 == 5.0));
         assert!(e.windows(2).all(|w| w[0].0 < w[1].0), "in time order");
+    }
+
+    /// Values read back by `sweep-merge` from edited or damaged files: an `inf` in a trajectory
+    /// or a metric of 1e308 sized an axis to infinity, and plotters then searched its key points
+    /// without end. They are now left off the axis, and the figures are drawn.
+    #[test]
+    fn infinite_and_huge_values_are_drawn_off_the_axis() {
+        let dir = std::env::temp_dir().join(format!("ehps-sweep-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let values = vec![1.0, 2.0, 1.0e308, f64::INFINITY, f64::NAN];
+        box_plot(&dir, "box_huge", "huge", "mm", &[BoxData { name: "pid".into(), values }]).unwrap();
+        let points: Vec<TrajectoryPoint> = (0..100)
+            .map(|k| {
+                let v = if k == 50 {
+                    f64::INFINITY
+                } else if k == 51 {
+                    -1.0e308
+                } else {
+                    k as f64 * 1e-3
+                };
+                TrajectoryPoint { t_s: k as f64 * 1e-3, x_d_m: 0.25, x_m: v, e_m: v, u_v: v }
+            })
+            .collect();
+        worst_figure(&dir, &[Trajectory { algorithm: "pid".into(), label: "run 0".into(), points }]).unwrap();
+        for f in ["box_huge.png", "box_huge.svg", "worst.png", "worst.svg"] {
+            assert!(std::fs::metadata(dir.join(f)).unwrap().len() > 0, "{f}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

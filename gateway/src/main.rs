@@ -39,8 +39,8 @@ pub struct TelemetryArgs {
     /// Where the Zenoh session listens and connects, and as whom.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
-    /// Most samples per second per key (sensors, command, controller, raw); status and bus are
-    /// never decimated.
+    /// Most samples per second per key (sensors, command, controller, drive, raw); status and
+    /// bus are never decimated.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
     /// Seconds of each key kept for late joiners (`get ehps/<rig>/history/<key>`); status and
@@ -121,7 +121,7 @@ struct SoakArgs {
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
     /// Algorithm to run.
-    #[arg(long, value_enum, default_value = "proposed")]
+    #[arg(long, value_parser = ehps_cli::one_algorithm(), default_value = "proposed")]
     algorithm: AlgorithmArg,
     /// Where the report (soak.json) goes.
     #[arg(long, default_value = "target/soak")]
@@ -134,7 +134,7 @@ fn soak(common: &CommonArgs, args: &SoakArgs) -> anyhow::Result<()> {
         duration_s: args.minutes * 60.0,
         rate_hz: args.rate,
     };
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
+    ehps_cli::create_output_dir(&args.out)?;
     let report = ehps_rig::soak::run(common, &options)?;
     let json = serde_json::to_string_pretty(&report)?;
     let path = args.out.join("soak.json");
@@ -150,7 +150,7 @@ struct DemoArgs {
     #[arg(long, value_name = "IFACE")]
     bus: Option<String>,
     /// Algorithm to run.
-    #[arg(long, value_enum, default_value = "proposed")]
+    #[arg(long, value_parser = ehps_cli::one_algorithm(), default_value = "proposed")]
     algorithm: AlgorithmArg,
     /// Control time to run, s (the paper's scenario is 20 s).
     #[arg(long, default_value_t = 20.0)]

@@ -77,12 +77,16 @@ fn part_path(out: &Path) -> PathBuf {
     out.with_file_name(name)
 }
 
+/// Longest `--duration`, s (about 30 years).
+const MAX_DURATION_S: f64 = 1.0e9;
+
 /// Checks `--duration` and `--rig`, each a usage error saying what to fix.
 fn check_args(args: &RecordArgs) -> anyhow::Result<()> {
     if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0) {
+        // bounded so that the deadline is a time the clock can hold (1e300 s panicked)
+        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
             return Err(usage(format!(
-                "--duration {d} must be a number of seconds > 0 (leave it out to record until Ctrl-C)"
+                "--duration {d} must be a number of seconds in (0, {MAX_DURATION_S:e}] (leave it out to record until Ctrl-C)"
             )));
         }
     }
@@ -315,7 +319,7 @@ mod tests {
     fn bad_arguments_are_usage_errors_that_say_what_to_fix() {
         let dir = tempfile::tempdir().unwrap();
         let out = dir.path().join("run.mcap");
-        for d in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        for d in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300] {
             let e = check_args(&args(&out, Some(d), None)).unwrap_err();
             assert!(is_usage(&e) && e.to_string().contains("--duration"), "{e}");
         }

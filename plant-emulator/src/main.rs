@@ -133,7 +133,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let model = Model::new(params).map_err(usage)?;
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
-    let file = std::fs::File::create(output).with_context(|| format!("cannot create {}", output.display()))?;
+    let file = ehps_cli::create_output_file(output)?;
     let mut out = BufWriter::new(file);
     writeln!(out, "t,x,v,p1,p2")?;
     let bar = common.progress(commands.len() as u64, "simulating");

@@ -45,7 +45,13 @@ pub fn write_line(
 }
 
 fn bad(reason: impl Into<String>) -> ProtocolError {
-    ProtocolError::BadLogLine { line: 0, reason: reason.into() }
+    ProtocolError::BadLogLine { reason: reason.into() }
+}
+
+/// `from_str_radix` and `parse` take a leading `+`, which candump never writes: only digits
+/// of the radix are a number here.
+fn digits(s: &str, radix: u32) -> bool {
+    !s.is_empty() && s.chars().all(|c| c.is_digit(radix))
 }
 
 /// Parses one line: 3 hex digits are an 11-bit identifier, 8 a 29-bit one (candump's own rule).
@@ -59,8 +65,11 @@ pub fn parse_line(line: &str) -> Result<LogEntry, ProtocolError> {
     let ts =
         ts.strip_prefix('(').and_then(|t| t.strip_suffix(')')).ok_or_else(|| bad("timestamp not in parentheses"))?;
     let (secs, micros) = ts.split_once('.').ok_or_else(|| bad("timestamp without a fraction"))?;
+    if !digits(secs, 10) {
+        return Err(bad("timestamp seconds not a number"));
+    }
     let secs: u64 = secs.parse().map_err(|_| bad("timestamp seconds not a number"))?;
-    if micros.len() != 6 {
+    if micros.len() != 6 || !digits(micros, 10) {
         return Err(bad("timestamp fraction must have 6 digits"));
     }
     let micros: u32 = micros.parse().map_err(|_| bad("timestamp fraction not a number"))?;
@@ -73,7 +82,13 @@ pub fn parse_line(line: &str) -> Result<LogEntry, ProtocolError> {
         8 => true,
         _ => return Err(bad("an identifier is 3 hex digits (11-bit) or 8 (29-bit)")),
     };
+    if !digits(id, 16) {
+        return Err(bad("identifier is not hexadecimal"));
+    }
     let id = u32::from_str_radix(id, 16).map_err(|_| bad("identifier is not hexadecimal"))?;
+    if !(data.is_empty() || digits(data, 16)) {
+        return Err(bad("data is not hexadecimal"));
+    }
     if data.len() % 2 != 0 || data.len() > 16 {
         return Err(bad("data must be 0 to 8 bytes in hex pairs"));
     }
@@ -117,6 +132,11 @@ mod tests {
             "(1.000000) vcan0 123##100",
             "(1.000000) vcan0 123#ZZ",
             "(1.000000) vcan0 123#000000000000000000",
+            // signs that `from_str_radix` and `parse` would take
+            "(1.000000) vcan0 +01#0102",
+            "(1.000000) vcan0 101#+1+2",
+            "(+1.000000) vcan0 101#01",
+            "(1.+00000) vcan0 101#01",
         ] {
             assert!(parse_line(bad_line).is_err(), "{bad_line:?}");
         }

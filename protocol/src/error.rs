@@ -99,11 +99,9 @@ pub enum ProtocolError {
         /// The other message using it.
         second: &'static str,
     },
-    /// A candump log line could not be parsed.
-    #[error("candump log line {line}: {reason}")]
+    /// A candump log line could not be parsed (the caller, which reads the file, names the line).
+    #[error("not a candump log line: {reason}")]
     BadLogLine {
-        /// 1-based line number (0 when parsing a single line).
-        line: usize,
         /// What is wrong with it.
         reason: String,
     },

@@ -141,7 +141,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         return Err(usage(format!("--duration {duration_s} must be > 0")));
     }
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
-    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    ehps_cli::create_output_dir(&out)?;
     // Both watchdogs wait 100 periods rather than 3: the demo runs on desktops and virtual
     // machines, which stall for tens of ms now and then. A controller trip latches (the run then
     // ends, below); a plant's safe stop makes the controller arm afresh when the plant runs
@@ -284,12 +284,13 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
                 tick.tick().await;
                 let Some(step) = progress.lock().ok().and_then(|p| p.last) else { continue };
                 let load = f64::from_bits(bus_load.load(Ordering::Relaxed));
+                // NaN until the gateway's first `bus` sample (once a second) has come back
+                let load = if load.is_nan() { "   –".to_string() } else { format!("{:4.1}", load * 100.0) };
                 let line = format!(
-                    "t = {:5.1} s   e = {:+7.3} mm   u = {:+6.2} V   bus load {:4.1} % (over zenoh)   published {}",
+                    "t = {:5.1} s   e = {:+7.3} mm   u = {:+6.2} V   bus load {load} % (over zenoh)   published {}",
                     step.t_s,
                     step.input.tracking_error_m() * 1e3,
                     step.output.u_v(),
-                    load * 100.0,
                     counters.published.load(Ordering::Relaxed)
                 );
                 bar.set_position((step.t_s * 10.0) as u64);

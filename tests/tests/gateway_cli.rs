@@ -8,7 +8,8 @@ use ehps_integration_tests::{assert_usage_error, write_file};
 fn an_unknown_or_plural_algorithm_in_the_demo_is_a_usage_error() {
     let args = |a: &str| vec!["demo".to_string(), "--algorithm".into(), a.into(), "--duration".into(), "0.1".into()];
     assert_usage_error("gateway", &args("fuzzy"), "invalid value 'fuzzy'");
-    assert_usage_error("gateway", &args("all"), "takes one algorithm");
+    // `all` is not offered where one algorithm runs: clap refuses it, naming the four
+    assert_usage_error("gateway", &args("all"), "[possible values: pid, acpid, bsmc, proposed]");
 }
 
 #[test]

@@ -3,7 +3,7 @@
 
 use ehps_protocol::CanFrame;
 
-use super::{abort_bytes, ccs, mux, scs, AbortCode, TOGGLE};
+use super::{abort_bytes, ccs, mux, scs, AbortCode, MAX_SEGMENTED_BYTES, TOGGLE};
 use crate::{cob, frame, AbortedBy, CanopenError};
 
 /// A completed transfer.
@@ -210,6 +210,9 @@ impl SdoClient {
                     return Some(Ok(SdoOutcome::Uploaded { index, sub, data: d[4..4 + len].to_vec() }));
                 }
                 let size = size_indicated.then(|| u32::from_le_bytes([d[4], d[5], d[6], d[7]]) as usize);
+                if size.is_some_and(|s| s > MAX_SEGMENTED_BYTES) {
+                    return Some(self.fail(&t, AbortCode::OUT_OF_MEMORY, out));
+                }
                 self.send([(ccs::UPLOAD_SEGMENT << 5), 0, 0, 0, 0, 0, 0, 0], out);
                 t.phase =
                     Phase::UploadSegment { buf: Vec::with_capacity(size.unwrap_or(0).min(4096)), size, toggle: false };
@@ -223,7 +226,9 @@ impl SdoClient {
                 }
                 let len = 7 - usize::from((cmd >> 1) & 0x07);
                 buf.extend_from_slice(&d[1..1 + len]);
-                if size.is_some_and(|s| buf.len() > s) {
+                // without a size the server could send segments for ever (each one renews the
+                // timeout): the same bound as the server's
+                if buf.len() > size.unwrap_or(MAX_SEGMENTED_BYTES) {
                     return Some(self.fail(&t, AbortCode::LENGTH_TOO_HIGH, out));
                 }
                 if cmd & 0x01 != 0 {

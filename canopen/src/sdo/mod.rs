@@ -22,7 +22,7 @@ mod server;
 
 pub use abort::AbortCode;
 pub use client::{SdoClient, SdoOutcome, SdoResult};
-pub use server::{ObjectDictionary, SdoServer};
+pub use server::{ObjectDictionary, SdoServer, MAX_SEGMENTED_BYTES};
 
 /// Client command specifiers (bits 7..5 of byte 0 of a request).
 pub(crate) mod ccs {

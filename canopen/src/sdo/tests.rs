@@ -123,6 +123,40 @@ fn golden_segmented_upload_of_a_string() {
     assert_eq!(b.len(), 10);
 }
 
+/// A server that answers "segmented, size not indicated" and then never sets the last bit: the
+/// client aborts once more than the server's own bound has come, instead of buffering for ever.
+#[test]
+fn an_endless_upload_without_a_size_is_aborted_at_the_bound() {
+    let mut c = SdoClient::new(4, 500_000).unwrap();
+    let mut out = Vec::new();
+    c.upload(0x1008, 0, 0, &mut out).unwrap();
+    let reply = |data: [u8; 8]| CanFrame::new(0x584, &data).unwrap();
+    out.clear();
+    assert_eq!(c.on_frame(&reply([0x40, 0x08, 0x10, 0x00, 0, 0, 0, 0]), 0, &mut out), None);
+    let mut toggle = 0u8;
+    for segment in 0.. {
+        out.clear();
+        match c.on_frame(&reply([toggle, 1, 2, 3, 4, 5, 6, 7]), 0, &mut out) {
+            None => toggle ^= 0x10,
+            Some(result) => {
+                assert!(matches!(result, Err(CanopenError::SdoAborted { .. })), "{result:?}");
+                let received = (segment + 1) * 7;
+                assert!(received > MAX_SEGMENTED_BYTES && received <= MAX_SEGMENTED_BYTES + 7, "{received}");
+                // the abort went to the server
+                assert_eq!(out.len(), 1);
+                assert_eq!(out[0].data()[0], 0x80);
+                break;
+            }
+        }
+    }
+    // a size above the bound is refused at once
+    let mut c = SdoClient::new(4, 500_000).unwrap();
+    c.upload(0x1008, 0, 0, &mut out).unwrap();
+    let big = (MAX_SEGMENTED_BYTES as u32 + 1).to_le_bytes();
+    let result = c.on_frame(&reply([0x41, 0x08, 0x10, 0x00, big[0], big[1], big[2], big[3]]), 0, &mut out);
+    assert!(matches!(result, Some(Err(CanopenError::SdoAborted { .. }))), "{result:?}");
+}
+
 #[test]
 fn golden_segmented_download() {
     let (mut c, mut s, mut od) = (SdoClient::new(4, 500_000).unwrap(), SdoServer::new(4), od());

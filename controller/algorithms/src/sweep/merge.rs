@@ -108,14 +108,24 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
             }
         }
     }
-    let missing: Vec<u64> = (0..identity.total_runs).filter(|i| !by_index.contains_key(i)).collect();
-    if !missing.is_empty() {
+    // The rows are unique and below total_runs, so their count says whether any is missing;
+    // only then are the first few missing ones looked for (a manifest's total_runs is read from
+    // a file: 10¹² would have been a list of 10¹² indices).
+    let missing_count = identity.total_runs - by_index.len() as u64;
+    if missing_count > 0 {
+        let first: Vec<String> =
+            (0..identity.total_runs).filter(|i| !by_index.contains_key(i)).take(5).map(|i| i.to_string()).collect();
+        let listed = if missing_count > 5 {
+            format!("{} … ({missing_count} in all)", first.join(", "))
+        } else {
+            first.join(", ")
+        };
         let hint = if missing_shards.is_empty() {
             "a shard's runs.json is incomplete".to_string()
         } else {
             format!("shard(s) {} of {n} not given", some(&missing_shards))
         };
-        return Err(sweep_error(format!("sweep-merge: runs {} are missing: {hint}", some(&missing))));
+        return Err(sweep_error(format!("sweep-merge: runs {listed} are missing: {hint}")));
     }
     Ok((identity.clone(), by_index.into_values().collect()))
 }

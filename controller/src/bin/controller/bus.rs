@@ -18,7 +18,7 @@ pub struct RunArgs {
     #[command(flatten)]
     drive: ehps_cli::drive::DriveArgs,
     /// Algorithm to run.
-    #[arg(long, value_enum)]
+    #[arg(long, value_parser = ehps_cli::one_algorithm())]
     algorithm: AlgorithmArg,
     /// Scenario TOML: its reference (and seed) drive the run; default the paper's.
     #[arg(long)]

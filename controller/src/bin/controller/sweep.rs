@@ -25,6 +25,13 @@ use rayon::prelude::*;
 use crate::simulate::load_gains;
 use crate::sweep_files::{parse_trajectory, read_shard, write_outputs};
 
+/// Most `--threads` accepted.
+const MAX_THREADS: usize = 1024;
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
 /// Arguments of `controller sweep`.
 #[derive(Debug, clap::Args)]
 pub struct SweepArgs {
@@ -173,13 +180,23 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     };
     let threads = match args.threads {
         Some(0) => return Err(usage("--threads 0: give at least one thread")),
+        // each is an OS thread with its own stack; past a few per core they only wait
+        Some(t) if t > MAX_THREADS => {
+            return Err(usage(format!(
+                "--threads {t}: give at most {MAX_THREADS} (this machine has {} cores)",
+                cores()
+            )))
+        }
         Some(t) => t,
-        None => std::thread::available_parallelism().map_or(1, |n| n.get()),
+        None => cores(),
     };
     let plan = plan(args)?;
     let indices = plan.shard_runs(shard);
-    std::fs::create_dir_all(&args.out).with_context(|| format!("cannot create {}", args.out.display()))?;
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().context("starting the worker threads")?;
+    ehps_cli::create_output_dir(&args.out)?;
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| anyhow::anyhow!("starting {threads} worker threads: {e}"))?;
     let total = indices.len() as u64;
     tracing::info!(runs = total, threads, shard = %shard, "sweep of {} runs ({} in all)", total, plan.total_runs());
     let bar = common.progress(total, "sweep");

@@ -128,7 +128,7 @@ pub fn write_outputs(
     rows: &[RunRow],
     worst: &[(String, u64, Vec<TrajectoryPoint>)],
 ) -> anyhow::Result<Summary> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    ehps_cli::create_output_dir(dir)?;
     write(dir, "runs.json", &json(&rows)?)?;
     write(dir, "runs.csv", &runs_csv(rows))?;
     write(dir, "sweep.json", &json(manifest)?)?;
