@@ -312,7 +312,8 @@ impl Telemetry {
         if now_us < *slot && !changed {
             return false;
         }
-        *slot = now_us + (1e6 / rate) as u64;
+        // saturating: a rate of 1e-14 Hz is a gap past the µs clock, i.e. never again
+        *slot = now_us.saturating_add((1e6 / rate) as u64);
         true
     }
 
