@@ -183,7 +183,12 @@ fn panel<DB: DrawingBackend>(
 where
     DB::ErrorType: 'static,
 {
-    let t_max = series.iter().flat_map(|s| s.2.last()).map(|p| p.0).fold(1e-3, f64::max);
+    let t_max = series
+        .iter()
+        .flat_map(|s| s.2.last())
+        .map(|p| p.0)
+        .filter(|t| t.is_finite() && *t <= PLOTTED_MAX)
+        .fold(1e-3, f64::max);
     let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
     for (_, _, points) in series {
         for p in points.iter().filter(|p| p.1.abs() <= PLOTTED_MAX) {
@@ -303,7 +308,9 @@ mod tests {
                 } else {
                     k as f64 * 1e-3
                 };
-                TrajectoryPoint { t_s: k as f64 * 1e-3, x_d_m: 0.25, x_m: v, e_m: v, u_v: v }
+                // the last time too: it sizes the time axis
+                let t_s = if k == 99 { f64::INFINITY } else { k as f64 * 1e-3 };
+                TrajectoryPoint { t_s, x_d_m: 0.25, x_m: v, e_m: v, u_v: v }
             })
             .collect();
         worst_figure(&dir, &[Trajectory { algorithm: "pid".into(), label: "run 0".into(), points }]).unwrap();

@@ -117,7 +117,7 @@ struct SoakArgs {
     /// How long, minutes of wall time.
     #[arg(long, default_value_t = 1.0)]
     minutes: f64,
-    /// Control rate, Hz (a divisor of 10 000).
+    /// Control rate, Hz (1 or more, a divisor of 10 000).
     #[arg(long, default_value_t = 1000.0)]
     rate: f64,
     /// Algorithm to run.

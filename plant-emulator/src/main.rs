@@ -48,7 +48,7 @@ struct RunArgs {
     /// Plant parameter overrides (TOML, names as in shared/ehps-model.md).
     #[arg(long)]
     params: Option<PathBuf>,
-    /// Control rate, Hz (a divisor of 10 000); overrides the node configuration.
+    /// Control rate, Hz (1 or more, a divisor of 10 000); overrides the node configuration.
     #[arg(long)]
     rate: Option<f64>,
     /// Advance one control period per valid command, as fast as the loop goes.

@@ -90,8 +90,8 @@ pub fn resident_kib() -> u64 {
 /// run.
 pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakReport> {
     // bounded so that the end is a time the clock can hold (1e300 minutes panicked)
-    if !(options.duration_s.is_finite() && options.duration_s > 0.0 && options.duration_s <= 1.0e9) {
-        return Err(usage(format!("--minutes must be in (0, 1.6e7] (got {} min)", options.duration_s / 60.0)));
+    if !(options.duration_s.is_finite() && options.duration_s > 0.0 && options.duration_s <= 6.0e8) {
+        return Err(usage(format!("--minutes must be in (0, 1e7] (got {} min)", options.duration_s / 60.0)));
     }
     let plant_config = PlantNodeConfig { rate_hz: options.rate_hz, ..PlantNodeConfig::default() };
     let mut plant =

@@ -131,7 +131,9 @@ impl Default for AcnnConfig {
 }
 
 impl AcnnConfig {
-    /// Checks the values that would break the network (non-positive widths, scales or periods).
+    /// Checks the values that would break the network or turn its learning around: widths,
+    /// scales and periods positive, rates, rewards, exploration and the kernel step not negative,
+    /// initial weights finite, sigma_min ≤ sigma_max.
     pub fn validate(&self, what: &'static str) -> Result<(), crate::ControlError> {
         crate::error::require_positive(
             what,
@@ -143,7 +145,6 @@ impl AcnnConfig {
                 ("input_limit", self.input_limit),
                 ("update_period_s", self.update_period_s),
                 ("gain_max", self.gain_max),
-                ("max_kernel_step", self.max_kernel_step),
             ],
         )?;
         // rates, rewards and the exploration act with their sign: a negative one climbs the
@@ -161,6 +162,8 @@ impl AcnnConfig {
                 ("gamma", self.gamma),
                 ("gain_scale", self.gain_scale),
                 ("exploration", self.exploration),
+                // the bound of a kernel's step, clamp(−step, step): 0 freezes the kernels
+                ("max_kernel_step", self.max_kernel_step),
             ],
         )?;
         crate::error::require_finite(

@@ -106,10 +106,15 @@ impl ReferenceSpec {
     /// Parses a `t,x` CSV into a [`ReferenceSpec::Table`].
     pub fn table_from_csv(text: &str) -> Result<Self, ControlError> {
         let mut points = Vec::new();
-        for (i, line) in text.lines().enumerate() {
+        for (i, line) in text.trim_start_matches('\u{feff}').lines().enumerate() {
             let line = line.trim();
-            // a header is a first line whose first field is not a number (`t,x`, `time_s,x_m`)
-            let header = i == 0 && line.split(',').next().is_some_and(|f| f.trim().parse::<f64>().is_err());
+            // a header is a first line whose first field is a name (`t,x`, `time_s,x_m`): it
+            // starts with a letter and is not a number (`inf` is one, and refused below)
+            let header = i == 0
+                && line.split(',').next().is_some_and(|f| {
+                    let f = f.trim();
+                    f.starts_with(|c: char| c.is_alphabetic()) && f.parse::<f64>().is_err()
+                });
             if line.is_empty() || header {
                 continue;
             }
@@ -257,7 +262,11 @@ impl Scenario {
                 return Err(ControlError::Scenario(format!("reference.period_s = {period_s} must be > 0")));
             }
         }
-        if self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.duration_s * self.rate_hz < 1.0 - 1e-9 {
+        // (a rate below the minimum is `plant_steps_per_period`'s to name)
+        if self.rate_hz.is_finite()
+            && self.rate_hz >= ehps_plant_model::MIN_RATE_HZ
+            && self.duration_s * self.rate_hz < 1.0 - 1e-9
+        {
             // shorter than one control period, a run has no step to take and nothing to report
             return Err(ControlError::Scenario(format!(
                 "duration_s = {} is shorter than one control period (1/rate_hz = {} s)",
@@ -400,5 +409,7 @@ mod tests {
         assert_eq!(ReferenceSpec::table_from_csv("time_s,x_m\n0,0.2\n1,0.3\n").unwrap(), t);
         assert_eq!(ReferenceSpec::table_from_csv("0,0.2\n1,0.3\n").unwrap(), t);
         assert!(ReferenceSpec::table_from_csv("0,0.2\nt,x\n").is_err(), "a header only on the first line");
+        assert_eq!(ReferenceSpec::table_from_csv("\u{feff}0,0.2\n1,0.3\n").unwrap(), t, "a BOM is no header");
+        assert!(ReferenceSpec::table_from_csv("#0,0.2\n1,0.3\n").is_err(), "nor is a mangled first row");
     }
 }

@@ -66,6 +66,10 @@ impl CanFrame {
         let rest = line.strip_prefix('(').ok_or(NotACandumpLine("no '(' before the time stamp"))?;
         let (stamp, rest) = rest.split_once(") ").ok_or(NotACandumpLine("no ') ' after the time stamp"))?;
         let (secs, frac) = stamp.split_once('.').ok_or(NotACandumpLine("no '.' in the time stamp"))?;
+        // `parse` and `from_str_radix` take a leading `+`, which candump never writes
+        if secs.is_empty() || !secs.bytes().all(|b| b.is_ascii_digit()) {
+            return Err(NotACandumpLine("time stamp seconds"));
+        }
         let secs: u64 = secs.parse().map_err(|_| NotACandumpLine("time stamp seconds"))?;
         if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
             return Err(NotACandumpLine("time stamp fraction: 1 to 9 digits"));
@@ -86,6 +90,9 @@ impl CanFrame {
             8 => true,
             _ => return Err(NotACandumpLine("identifier: 3 or 8 hex digits")),
         };
+        if !id_text.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(NotACandumpLine("identifier is not hex"));
+        }
         let id = u32::from_str_radix(id_text, 16).map_err(|_| NotACandumpLine("identifier is not hex"))?;
         if (!extended && id > 0x7FF) || id > 0x1FFF_FFFF {
             return Err(NotACandumpLine("identifier out of range"));
@@ -150,6 +157,9 @@ mod tests {
             "(1.0000000000) vcan0 101#00",
             "(x.000000) vcan0 101#00",
             "(1.000000) vcan0 101#0G",
+            "(+1.000000) vcan0 101#00",
+            "(1.000000) vcan0 +01#00",
+            "(1.000000) vcan0 +0000101#00",
         ] {
             assert!(CanFrame::parse_candump(line).is_err(), "{line:?}");
         }

@@ -64,12 +64,16 @@ async fn heard(
             let key = sample.key_expr().as_str();
             if key == raw_key {
                 echoed += 1;
-            } else if key == bus_key && echoed == sent {
-                // every probe was read before this window closed
+            } else if key == bus_key && echoed > 0 {
                 let Ok(Payload::Bus(b)) = Payload::decode(Key::Bus, &sample.payload().to_bytes()) else {
                     panic!("bus sample")
                 };
-                return (counters.frames.load(Ordering::Relaxed), b.frames_by_class);
+                // every probe was read before this window closed: the gateway counts each one
+                // (an unknown ID), also those sent before the subscriber's route reached it,
+                // which were never echoed (so `echoed == sent` could wait for ever)
+                if b.frames_by_class.unknown_id >= sent {
+                    return (counters.frames.load(Ordering::Relaxed), b.frames_by_class);
+                }
             }
         }
     }

@@ -26,7 +26,7 @@ pub struct RunArgs {
     /// Controller settings overrides (TOML, as for `simulate`).
     #[arg(long)]
     gains: Option<PathBuf>,
-    /// Control rate, Hz: the plant's Sensors rate (overrides the node configuration).
+    /// Control rate, Hz, 1 to 10 000: the plant's Sensors rate (overrides the node configuration).
     #[arg(long)]
     rate: Option<f64>,
     /// End after this much control time, s (virtual time in lock-step).
