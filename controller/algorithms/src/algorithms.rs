@@ -97,8 +97,8 @@ impl ControllerConfig {
             )?;
         }
         self.acpid.acnn.validate("acpid.acnn")?;
-        self.bsmc.validate()?;
-        self.proposed.backstepping.validate()?;
+        self.bsmc.validate(crate::backstepping::ConfigBlock::Bsmc)?;
+        self.proposed.backstepping.validate(crate::backstepping::ConfigBlock::Proposed)?;
         self.proposed.rbf.validate("proposed.rbf")?;
         Ok(())
     }

@@ -271,10 +271,12 @@ impl BacksteppingConfig {
         }
     }
 
-    /// Checks gains and network settings before use.
-    pub fn validate(&self) -> Result<(), crate::ControlError> {
+    /// Checks gains and network settings before use; `block` is where they sit in a gains file
+    /// (`bsmc` or `proposed.backstepping`), and every error names the key under it.
+    pub fn validate(&self, block: ConfigBlock) -> Result<(), crate::ControlError> {
+        let n = block.names();
         let g = &self.gains;
-        let what = "backstepping";
+        let what = n.gains;
         crate::error::require_positive(
             what,
             &[
@@ -292,24 +294,24 @@ impl BacksteppingConfig {
         )?;
         let l = &self.levant;
         crate::error::require_positive(
-            "levant",
+            n.levant,
             &[("alpha1", l.alpha1), ("alpha2", l.alpha2), ("alpha3", l.alpha3), ("signal_scale_m", l.signal_scale_m)],
         )?;
         let o = &self.disturbance_observer;
         crate::error::require_non_negative(
-            "disturbance_observer",
+            n.observer,
             &[("bandwidth_rad_s", o.bandwidth_rad_s), ("limit_n", o.limit_n)],
         )?;
         if let Some(wd) = o.disturbance_bandwidth_rad_s {
-            crate::error::require_positive("disturbance_observer", &[("disturbance_bandwidth_rad_s", wd)])?;
+            crate::error::require_positive(n.observer, &[("disturbance_bandwidth_rad_s", wd)])?;
         }
-        o.noise_schedule.validate("disturbance_observer.noise_schedule", o.bandwidth_rad_s)?;
+        o.noise_schedule.validate(n.noise_schedule, o.bandwidth_rad_s)?;
         let sh = &self.shaper;
         if sh.enabled {
             // each bounds the approach (|ε̇| ≤ v_max, |ε̈| ≤ a_max) or sets its speed: a negative
             // one turns the approach around, a NaN stops every comparison
             crate::error::require_positive(
-                "shaper",
+                n.shaper,
                 &[
                     ("v_max_m_s", sh.v_max_m_s),
                     ("a_max_m_s2", sh.a_max_m_s2),
@@ -318,8 +320,53 @@ impl BacksteppingConfig {
                 ],
             )?;
         }
-        self.acnn_outer.validate("acnn_outer")?;
-        self.acnn_inner.validate("acnn_inner")
+        self.acnn_outer.validate(n.acnn_outer)?;
+        self.acnn_inner.validate(n.acnn_inner)
+    }
+}
+
+/// Where a [`BacksteppingConfig`] sits in a gains file, for its errors' key names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ConfigBlock {
+    /// `[bsmc]`, the model-based controller.
+    Bsmc,
+    /// `[proposed.backstepping]`, the model-free one.
+    Proposed,
+}
+
+/// The tables of a [`ConfigBlock`], spelled out (error keys are `&'static str`).
+struct BlockNames {
+    gains: &'static str,
+    levant: &'static str,
+    observer: &'static str,
+    noise_schedule: &'static str,
+    shaper: &'static str,
+    acnn_outer: &'static str,
+    acnn_inner: &'static str,
+}
+
+impl ConfigBlock {
+    fn names(self) -> BlockNames {
+        match self {
+            ConfigBlock::Bsmc => BlockNames {
+                gains: "bsmc.gains",
+                levant: "bsmc.levant",
+                observer: "bsmc.disturbance_observer",
+                noise_schedule: "bsmc.disturbance_observer.noise_schedule",
+                shaper: "bsmc.shaper",
+                acnn_outer: "bsmc.acnn_outer",
+                acnn_inner: "bsmc.acnn_inner",
+            },
+            ConfigBlock::Proposed => BlockNames {
+                gains: "proposed.backstepping.gains",
+                levant: "proposed.backstepping.levant",
+                observer: "proposed.backstepping.disturbance_observer",
+                noise_schedule: "proposed.backstepping.disturbance_observer.noise_schedule",
+                shaper: "proposed.backstepping.shaper",
+                acnn_outer: "proposed.backstepping.acnn_outer",
+                acnn_inner: "proposed.backstepping.acnn_inner",
+            },
+        }
     }
 }
 
