@@ -148,6 +148,10 @@ pub fn load_or_default<T: Default, E: std::fmt::Display>(
     }
 }
 
+/// Longest `--duration` a command takes, s (about 30 years): a deadline or a step count sized
+/// from it must fit the clock and a `usize` (1e300 panicked in `Duration::from_secs_f64`).
+pub const MAX_DURATION_S: f64 = 1.0e9;
+
 /// Creates an output directory the user named (`--out`) and any missing parents; one that cannot
 /// be created (a path under a file, a read-only place) is the user's to fix: a usage error.
 pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {

@@ -77,16 +77,13 @@ fn part_path(out: &Path) -> PathBuf {
     out.with_file_name(name)
 }
 
-/// Longest `--duration`, s (about 30 years).
-const MAX_DURATION_S: f64 = 1.0e9;
-
 /// Checks `--duration` and `--rig`, each a usage error saying what to fix.
 fn check_args(args: &RecordArgs) -> anyhow::Result<()> {
     if let Some(d) = args.duration {
-        // bounded so that the deadline is a time the clock can hold (1e300 s panicked)
-        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+        if !(d.is_finite() && d > 0.0 && d <= ehps_cli::MAX_DURATION_S) {
             return Err(usage(format!(
-                "--duration {d} must be a number of seconds in (0, {MAX_DURATION_S:e}] (leave it out to record until Ctrl-C)"
+                "--duration {d} must be a number of seconds in (0, {:e}] (leave it out to record until Ctrl-C)",
+                ehps_cli::MAX_DURATION_S
             )));
         }
     }

@@ -137,9 +137,8 @@ struct Progress {
 pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
     let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints, dashboard } =
         options;
-    // bounded: the run's step count and its progress bar are sized from it (1e300 overflowed)
-    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= 1.0e9) {
-        return Err(usage(format!("--duration {duration_s} must be in (0, 1e9] s")));
+    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= ehps_cli::MAX_DURATION_S) {
+        return Err(usage(format!("--duration {duration_s} must be in (0, {:e}] s", ehps_cli::MAX_DURATION_S)));
     }
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
     ehps_cli::create_output_dir(&out)?;

@@ -727,96 +727,30 @@ mod tests {
     fn network_shaper_and_rbf_values_that_would_panic_or_mislead_are_refused_by_name() {
         let refused = |text: &str| crate::ControllerConfig::from_toml(text).unwrap_err().to_string();
         for (text, name) in [
+            ("[acpid.acnn]\nmax_kernel_step = -0.01\n", "acpid.acnn.max_kernel_step"),
+            ("[acpid.acnn]\nmax_kernel_step = nan\n", "acpid.acnn.max_kernel_step"),
             (
-                "[acpid.acnn]
-max_kernel_step = -0.01
-",
-                "acpid.acnn.max_kernel_step",
+                "[proposed.backstepping.acnn_outer]\nsigma_min = 1.0\nsigma_max = 0.5\n",
+                "proposed.backstepping.acnn_outer.sigma_min",
             ),
-            (
-                "[acpid.acnn]
-max_kernel_step = nan
-",
-                "acpid.acnn.max_kernel_step",
-            ),
-            (
-                "[proposed.backstepping.acnn_outer]
-sigma_min = 1.0
-sigma_max = 0.5
-",
-                "acnn_outer.sigma_min",
-            ),
-            (
-                "[bsmc.acnn_inner]
-zeta_a = -0.5
-",
-                "acnn_inner.zeta_a",
-            ),
-            (
-                "[bsmc.acnn_inner]
-v_init = inf
-",
-                "acnn_inner.v_init",
-            ),
-            (
-                "[proposed.backstepping.shaper]
-a_max_m_s2 = -3.0
-",
-                "shaper.a_max_m_s2",
-            ),
-            (
-                "[proposed.backstepping.shaper]
-v_max_m_s = nan
-",
-                "shaper.v_max_m_s",
-            ),
-            (
-                "[proposed.rbf]
-g3_max = inf
-g3_scale = inf
-",
-                "proposed.rbf.g3_scale",
-            ),
-            (
-                "[proposed.rbf]
-g3_initial = nan
-",
-                "proposed.rbf.g3_initial",
-            ),
-            (
-                "[proposed.rbf]
-x_half_range_m = 0.0
-",
-                "proposed.rbf.x_half_range_m",
-            ),
-            (
-                "[proposed.rbf]
-g3_max = 4.0e3
-",
-                "proposed.rbf.g3_max",
-            ),
-            (
-                "[proposed.rbf]
-gamma_f = -0.5
-",
-                "proposed.rbf.gamma_f",
-            ),
+            ("[bsmc.acnn_inner]\nzeta_a = -0.5\n", "bsmc.acnn_inner.zeta_a"),
+            ("[bsmc.acnn_inner]\nv_init = inf\n", "bsmc.acnn_inner.v_init"),
+            ("[bsmc.shaper]\nenabled = true\nk_v_per_s = -1.0\n", "bsmc.shaper.k_v_per_s"),
+            ("[proposed.backstepping.shaper]\na_max_m_s2 = -3.0\n", "proposed.backstepping.shaper.a_max_m_s2"),
+            ("[proposed.backstepping.shaper]\nv_max_m_s = nan\n", "proposed.backstepping.shaper.v_max_m_s"),
+            ("[proposed.rbf]\ng3_max = inf\ng3_scale = inf\n", "proposed.rbf.g3_scale"),
+            ("[proposed.rbf]\ng3_initial = nan\n", "proposed.rbf.g3_initial"),
+            ("[proposed.rbf]\nx_half_range_m = 0.0\n", "proposed.rbf.x_half_range_m"),
+            ("[proposed.rbf]\ng3_max = 4.0e3\n", "proposed.rbf.g3_max"),
+            ("[proposed.rbf]\ngamma_f = -0.5\n", "proposed.rbf.gamma_f"),
         ] {
             let e = refused(text);
             assert!(e.contains(name), "{text}: {e}");
         }
         // off, the shaper's settings are not looked at
-        assert!(crate::ControllerConfig::from_toml(
-            "[proposed.backstepping.shaper]
-enabled = false
-a_max_m_s2 = -3.0
-"
-        )
-        .is_ok());
-        assert!(crate::ControllerConfig::from_toml(
-            &std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/proposed-paper-design.toml"))
-                .unwrap()
-        )
-        .is_ok());
+        let off = "[proposed.backstepping.shaper]\nenabled = false\na_max_m_s2 = -3.0\n";
+        assert!(crate::ControllerConfig::from_toml(off).is_ok());
+        let paper = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/proposed-paper-design.toml");
+        assert!(crate::ControllerConfig::from_toml(&std::fs::read_to_string(paper).unwrap()).is_ok());
     }
 }

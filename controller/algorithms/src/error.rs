@@ -52,7 +52,9 @@ pub(crate) fn require_finite(what: &'static str, values: &[(&'static str, f64)])
     require(what, values, |_| true, "must be finite")
 }
 
-fn require(
+/// Fails with [`ControlError::InvalidGain`], breaking `rule`, for the first value that is not
+/// finite or not `ok`.
+pub(crate) fn require(
     what: &'static str,
     values: &[(&'static str, f64)],
     ok: impl Fn(f64) -> bool,

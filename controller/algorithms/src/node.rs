@@ -250,16 +250,14 @@ impl ControllerNode {
             ],
         )?;
         // bounded so that every deadline fits the runner's µs clock; the plant steps at 0.1 ms
-        crate::error::require_at_most("node", 1.0e4, "must be in [1, 10000] Hz", &[("rate_hz", config.rate_hz)])?;
-        if config.rate_hz < ehps_plant_model::MIN_RATE_HZ {
-            // a period beyond a second is no control loop, and 1e-300 Hz a deadline past the clock
-            return Err(ControlError::InvalidGain {
-                what: "node",
-                name: "rate_hz",
-                value: config.rate_hz,
-                rule: "must be in [1, 10000] Hz",
-            });
-        }
+        // and from below: a period beyond a second is no control loop, and 1e-300 Hz a deadline
+        // past the clock
+        crate::error::require(
+            "node",
+            &[("rate_hz", config.rate_hz)],
+            |r| (ehps_plant_model::MIN_RATE_HZ..=1.0e4).contains(&r),
+            "must be in [1, 10000] Hz",
+        )?;
         crate::error::require_at_most(
             "node",
             3600.0,
