@@ -96,7 +96,15 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     sensors = seen["ehps/pytest/sensors"]
     assert len(sensors) > 100
     assert all(0.0 <= s["x_m"] <= 0.5 and s["p1_pa"] > 0 for s in sensors)
-    assert all(abs(c["speed_rad_s"]) <= 100 * 3.1416 + 1e-6 for c in seen["ehps/pytest/command"])
+    commands = seen["ehps/pytest/command"]
+    assert all(abs(c["speed_rad_s"]) <= 100 * 3.1416 + 1e-6 for c in commands)
+    # no kick: the disturbance observer once switched schemes on a period measured either side of
+    # its held range (a busy host), and the command went full reverse for one period, about
+    # 600 rad/s from one frame to the next, and chamber 1 to 0 bar; a healthy run's largest step
+    # between enabled commands is about 40 rad/s
+    steps = [abs(b["speed_rad_s"] - a["speed_rad_s"]) for a, b in zip(commands, commands[1:])
+             if a["enable"] and b["enable"] and (b["counter"] - a["counter"]) % 16 == 1]
+    assert max(steps) < 250, (max(steps), sorted(steps)[-5:])
     # the loop tracks (the deterministic bounds are the Rust tests'): this demo runs in real time
     # on a 2-vCPU VM whose stalls of tens of ms can kick one sample, so the median and the 99th
     # percentile are judged, and the metrics are shown when they fail

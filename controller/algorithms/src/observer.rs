@@ -23,11 +23,16 @@
 //! −ω (l1 = 3ω, l2 = 3ω², l3 = ω³, as Gao's bandwidth parameterisation of ADRC does; or, with
 //! `disturbance_bandwidth_rad_s`, two at −ω and the disturbance's at −ω_d), integrated
 //! by explicit Euler in sub-steps of at most `max_step_s`, the innovation ε taken at the sample
-//! and held over the period with the measurements. The sub-steps are for the friction term, not for ω: near v = 0 the nominal Coulomb
-//! term b2·tanh(v/v_s)/m has a slope of b2/(v_s·m) ≈ 5000 1/s, and one Euler step of 1 ms across
-//! it would flip v̂'s sign each period (0.1 ms keeps that step's gain at 0.5). What it does not do: estimate the mass (a heavier load shows
-//! up in d as m_true·a − m_nominal·a, which is what the controller needs anyway), or see through
-//! a saturated pump (it estimates what is, not what could be commanded).
+//! and held over the period with the measurements. A period longer than that scheme is stable
+//! for (ω·dt past [`HELD_INNOVATION_MAX_OMEGA_DT`]: a lost frame, a slow sender) runs at poles
+//! scaled down to fit it, so the estimate moves continuously with dt; and a sample that comes
+//! after another interval than the last step predicted for has that prediction redone over the
+//! interval that passed. The sub-steps are for the friction term, not for ω: near v = 0 the
+//! nominal Coulomb term b2·tanh(v/v_s)/m has a slope of b2/(v_s·m) ≈ 5000 1/s, and one Euler step
+//! of 1 ms across it would flip v̂'s sign each period (0.1 ms keeps that step's gain at 0.5).
+//! What it does not do: estimate the mass (a heavier load shows up in d as m_true·a −
+//! m_nominal·a, which is what the controller needs anyway), or see through a saturated pump (it
+//! estimates what is, not what could be commanded).
 //!
 //! ω itself follows the position sensor's noise, measured as the observer runs
 //! ([`NoiseSchedule`]): 500 rad/s on a quiet sensor, where it sees an unknown load step sooner,
@@ -38,7 +43,9 @@ use serde::{Deserialize, Serialize};
 use crate::backstepping::Mechanics;
 use crate::noise_schedule::{NoiseEstimator, NoiseSchedule};
 
-/// Up to this ω·dt (the fastest pole's) the innovation is taken once a period and held.
+/// The largest ω·dt (the fastest pole's) a period runs at; a longer period runs at slower
+/// poles. The quiet-sensor ω of 500 rad/s is 0.5 at 1 kHz; the 10 % above it is for a period
+/// measured a little long (a sender's clock, the µs rounding), which then keeps the scheduled ω.
 pub const HELD_INNOVATION_MAX_OMEGA_DT: f64 = 0.55;
 
 /// Settings of the observer.
@@ -122,19 +129,55 @@ pub struct ObserverEstimate {
     pub noise_sigma_m: f64,
 }
 
+/// The poles (ω, ω_d) a period of `dt_s` runs at: the scheduled ones while the faster of them
+/// is within the held innovation's range (ω·dt ≤ [`HELD_INNOVATION_MAX_OMEGA_DT`]), both scaled
+/// down to its edge beyond it.
+///
+/// Why: one correction of a held innovation over a period is a step of ω·dt, and a step well
+/// past 1 overshoots and, repeated, diverges (a lost frame doubles the period; 15 lost, the E2E
+/// counter's most, make it 16×). Slowing the observer for that period keeps the step at the
+/// edge of the range, where it is stable whatever dt is, and the poles move continuously with
+/// dt, so a period measured a little long moves the estimate a little. The first guard, which
+/// took the innovation again at each sub-step past the edge, was a second observer whose
+/// estimates settle half a period's motion apart from the held one's: a period that hovered at
+/// the edge switched between them every frame and stepped d̂ by hundreds of newtons.
+fn held_range_poles(w: f64, wd: f64, dt_s: f64) -> (f64, f64) {
+    let fastest = w.max(wd) * dt_s;
+    if fastest <= HELD_INNOVATION_MAX_OMEGA_DT {
+        (w, wd)
+    } else {
+        let scale = HELD_INNOVATION_MAX_OMEGA_DT / fastest;
+        (w * scale, wd * scale)
+    }
+}
+
 /// The extended-state observer.
 #[derive(Debug, Clone)]
 pub struct DisturbanceObserver {
     config: ObserverConfig,
     state: Option<ObserverEstimate>,
+    /// How `state` was reached: the prediction over the last period, kept to redo it over the
+    /// interval that actually passed when the next sample says it was another.
+    last_period: Option<Period>,
     noise: NoiseEstimator,
+}
+
+/// One period's prediction: from `start` over `dt_s` with the innovation `eps_m` held, the
+/// load force `x3_n` measured at its start, and the scheduled poles.
+#[derive(Debug, Clone, Copy)]
+struct Period {
+    start: ObserverEstimate,
+    eps_m: f64,
+    x3_n: f64,
+    poles: (f64, f64),
+    dt_s: f64,
 }
 
 impl DisturbanceObserver {
     /// An observer that starts at the first measurement it sees (at rest, d̂ = 0).
     pub fn new(config: ObserverConfig) -> Self {
         let noise = NoiseEstimator::new(&config.noise_schedule);
-        Self { config, state: None, noise }
+        Self { config, state: None, last_period: None, noise }
     }
 
     /// The settings.
@@ -145,6 +188,7 @@ impl DisturbanceObserver {
     /// Forgets everything (the next step starts afresh).
     pub fn reset(&mut self) {
         self.state = None;
+        self.last_period = None;
         self.noise = NoiseEstimator::new(&self.config.noise_schedule);
     }
 
@@ -157,7 +201,7 @@ impl DisturbanceObserver {
 
     /// One step of `dt_s` with the measured position `x_m` and load force `x3_n`.
     pub fn step(&mut self, x_m: f64, x3_n: f64, mechanics: &Mechanics, dt_s: f64) -> ObserverEstimate {
-        let Some(s) = self.state else {
+        let Some(mut s) = self.state else {
             if !x_m.is_finite() {
                 // no start yet: a NaN start would make x̂ NaN for good
                 return ObserverEstimate {
@@ -174,31 +218,39 @@ impl DisturbanceObserver {
         if !(x_m.is_finite() && x3_n.is_finite() && dt_s > 0.0) {
             return s; // nothing to learn from; hold
         }
-        let (sigma, w) = self.scheduled_bandwidth(x_m, dt_s);
-        let wd = if self.config.noise_schedule.enabled() {
-            self.config.disturbance_pole_rad_s() * w / self.config.bandwidth_rad_s
+        // The last step predicted this sample one period of its own length ahead. `dt_s` is the
+        // interval that passed: a lost frame's is twice that, and a sender's drifting period is
+        // a few µs off it. The prediction is redone over the interval that passed, or a lost
+        // frame at 0.1 m/s reads as 100 µm of innovation and steps d̂ by over a kilonewton.
+        if let Some(last) = self.last_period.filter(|last| last.dt_s != dt_s) {
+            s = self.predict(Period { dt_s, ..last }, mechanics);
+        }
+        let (sigma, scheduled) = self.scheduled_bandwidth(x_m, dt_s);
+        let scheduled_wd = if self.config.noise_schedule.enabled() {
+            self.config.disturbance_pole_rad_s() * scheduled / self.config.bandwidth_rad_s
         } else {
             self.config.disturbance_pole_rad_s()
         };
-        let (l1, l2, l3) = ObserverConfig::gains_at(w, wd);
-        let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
-        let h = dt_s / n;
         // the innovation at the sample instant, held over the period as the measurement is: only
         // the model's own motion is sub-stepped (the held position against an x̂ that moves on
         // within the period would read as a lag: 0.4 mm at 0.09 m/s, measured)
-        let eps = x_m - s.x_m;
-        // A long period (a stalled bus loop measures dt, and stalls of several ms are seen)
-        // would make that one correction a step of ω·dt ≫ 1, which diverges: past ω·dt = 0.55
-        // (ω the faster of ω and ω_d, the scheduled one) the innovation is taken again each
-        // sub-step, a lag of a few tenths of a millimetre instead of a runaway (and worse
-        // tracking: the README has the figures). The quiet-sensor ω of 500 rad/s is 0.5 at
-        // 1 kHz; the 10 % above it is for a period measured a little long (a sender's clock,
-        // the µs rounding), which should not switch the observer's mode.
-        let fastest_pole = w.max(wd);
-        let hold = fastest_pole * dt_s <= HELD_INNOVATION_MAX_OMEGA_DT;
-        let mut e = s;
+        let period = Period { start: s, eps_m: x_m - s.x_m, x3_n, poles: (scheduled, scheduled_wd), dt_s };
+        let e = ObserverEstimate { noise_sigma_m: sigma, ..self.predict(period, mechanics) };
+        self.state = Some(e);
+        self.last_period = Some(period);
+        e
+    }
+
+    /// The estimate a period ahead: from its start by explicit Euler in sub-steps of at most
+    /// `max_step_s`, at the poles its length allows ([`held_range_poles`]).
+    fn predict(&self, period: Period, mechanics: &Mechanics) -> ObserverEstimate {
+        let Period { start, eps_m: eps, x3_n, poles: (w, wd), dt_s } = period;
+        let (w, wd) = held_range_poles(w, wd, dt_s);
+        let (l1, l2, l3) = ObserverConfig::gains_at(w, wd);
+        let n = (dt_s / self.config.max_step_s.max(1e-9)).ceil().clamp(1.0, 1000.0);
+        let h = dt_s / n;
+        let mut e = start;
         for _ in 0..n as usize {
-            let eps = if hold { eps } else { x_m - e.x_m };
             // m·v̇ from the nominal mechanics with the estimate of what they miss: f2 is force / m
             let a = mechanics.f2(e.v_m_s) + (x3_n - e.d_n) / mechanics.m_kg;
             e = ObserverEstimate {
@@ -207,10 +259,9 @@ impl DisturbanceObserver {
                 // a position ahead of the prediction: less force opposes the motion than assumed
                 d_n: (e.d_n - h * mechanics.m_kg * l3 * eps).clamp(-self.config.limit_n, self.config.limit_n),
                 bandwidth_rad_s: w,
-                noise_sigma_m: sigma,
+                noise_sigma_m: start.noise_sigma_m,
             };
         }
-        self.state = Some(e);
         e
     }
 }
@@ -396,13 +447,72 @@ mod tests {
     }
 
     #[test]
-    fn the_quiet_sensor_bandwidth_keeps_the_innovation_held_at_1_khz() {
-        // a period measured a microsecond long must not switch the observer's mode
+    fn the_quiet_sensor_bandwidth_is_kept_at_1_khz_and_slowed_for_a_long_period() {
+        // a period measured a microsecond long keeps the scheduled poles
         let quiet = NoiseSchedule::default().quiet_bandwidth_rad_s;
         for dt_s in [1.0e-3, 1.001e-3, 1.05e-3] {
-            assert!(quiet * dt_s <= HELD_INNOVATION_MAX_OMEGA_DT, "ω·dt = {}", quiet * dt_s);
+            assert_eq!(held_range_poles(quiet, quiet, dt_s), (quiet, quiet), "dt = {dt_s}");
         }
-        assert!(quiet * 2e-3 > HELD_INNOVATION_MAX_OMEGA_DT, "a doubled period (a stall) is not held");
+        // a doubled period (a lost frame) runs at the held range's edge, ω_d in proportion
+        let (w, wd) = held_range_poles(quiet, quiet / 2.0, 2e-3);
+        assert!((w * 2e-3 - HELD_INNOVATION_MAX_OMEGA_DT).abs() < 1e-12 && (wd - w / 2.0).abs() < 1e-9, "{w} {wd}");
+        // and continuously: just past the edge is just below the scheduled ω
+        let edge = HELD_INNOVATION_MAX_OMEGA_DT / quiet;
+        assert!(quiet - held_range_poles(quiet, quiet, edge * 1.001).0 < 0.001 * quiet);
+    }
+
+    /// A piston at about 0.1 m/s on a quiet sensor (1 µm counts) under exactly the nominal
+    /// friction (so d = 0), sampled after the periods `dt(k)`: the largest step of d̂ after the
+    /// first second, and the last estimate.
+    fn largest_step_of_d(dt: impl Fn(usize) -> f64) -> (f64, ObserverEstimate) {
+        let m = mechanics();
+        let v = 0.1037;
+        let x3 = -m.f2(v) * m.m_kg;
+        let mut obs = DisturbanceObserver::new(ObserverConfig::default());
+        let (mut t, mut prev, mut largest) = (0.0, 0.0, 0.0f64);
+        let mut last = ObserverEstimate::default();
+        for k in 0..3000 {
+            t += dt(k);
+            last = obs.step(((0.2 + v * t) / 1e-6).round() * 1e-6, x3, &m, dt(k));
+            if t > 1.0 {
+                largest = largest.max((last.d_n - prev).abs());
+            }
+            prev = last.d_n;
+        }
+        (largest, last)
+    }
+
+    #[test]
+    fn a_period_around_the_held_range_moves_the_estimate_smoothly() {
+        // Defect: a sender a tenth slow (an emulator skipping periods on a busy host) gave
+        // measured periods around 1.1 ms, ω·dt either side of 0.55 from one frame to the next,
+        // and the observer switched between the held and the per-sub-step innovation with them.
+        // The two settle half a period's motion apart, so each switch stepped d̂ by about 350 N:
+        // a full-reverse command for one period and chamber 1 at 0 bar (the demo's telemetry).
+        let (steady, _) = largest_step_of_d(|_| 1.1e-3);
+        let around = |k: usize| 1.1e-3 + 12e-6 * (k as f64 * std::f64::consts::TAU / 25.0).sin();
+        let (largest, last) = largest_step_of_d(around);
+        assert!(
+            largest < 2.0 * steady + 5.0 && last.d_n.abs() < 30.0,
+            "d̂ stepped by {largest} N ({steady} N at a steady period); {last:?}"
+        );
+    }
+
+    #[test]
+    fn a_lost_frame_is_no_kick() {
+        // Defect: the last step predicts one period of its own length ahead; with a frame lost
+        // the sample comes a period later, 100 µm on at 0.1 m/s, and that innovation stepped d̂
+        // by 1.4 kN (one frame in forty lost). The prediction is now redone over the interval
+        // that passed.
+        let (steady, _) = largest_step_of_d(|_| 1e-3);
+        for lost in [1, 3, 15] {
+            let long = (1 + lost) as f64 * 1e-3;
+            let (largest, last) = largest_step_of_d(|k| if k % 40 == 39 { long } else { 1e-3 });
+            assert!(
+                largest < 2.0 * steady + 5.0 && last.d_n.abs() < 30.0,
+                "{lost} lost: d̂ stepped by {largest} N ({steady} N without); {last:?}"
+            );
+        }
     }
 
     #[test]
@@ -411,7 +521,8 @@ mod tests {
         let m = mechanics();
         let mut obs = DisturbanceObserver::new(ObserverConfig::default());
         let (mut t, mut last): (f64, _) = (0.0, ObserverEstimate::default());
-        for k in 0..3000 {
+        // ending on a period of the usual length: a long one runs at slower poles
+        for k in 0..3001 {
             let dt = if k % 50 == 49 { 2e-3 } else { 1e-3 };
             t += dt;
             last = obs.step(((0.2 + 0.1 * t) / 1e-6).round() * 1e-6, 0.0, &m, dt);
