@@ -102,9 +102,11 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     # its held range (a busy host), and the command went full reverse for one period, about
     # 600 rad/s from one frame to the next, and chamber 1 to 0 bar; a healthy run's largest step
     # between enabled commands is about 40 rad/s
-    steps = [abs(b["speed_rad_s"] - a["speed_rad_s"]) for a, b in zip(commands, commands[1:])
-             if a["enable"] and b["enable"] and (b["counter"] - a["counter"]) % 16 == 1]
-    assert max(steps) < 250, (max(steps), sorted(steps)[-5:])
+    # (consecutive by the telemetry's sequence number, which does not wrap as the 4-bit counter does)
+    numbered = list(zip(seqs["ehps/pytest/command"], commands))
+    steps = [abs(b["speed_rad_s"] - a["speed_rad_s"]) for (i, a), (j, b) in zip(numbered, numbered[1:])
+             if j == i + 1 and a["enable"] and b["enable"]]
+    assert len(steps) > 100 and max(steps) < 250, (len(steps), sorted(steps)[-5:])
     # the loop tracks (the deterministic bounds are the Rust tests'): this demo runs in real time
     # on a 2-vCPU VM whose stalls of tens of ms can kick one sample, so the median and the 99th
     # percentile are judged, and the metrics are shown when they fail

@@ -163,6 +163,16 @@ impl ControlStep {
     }
 }
 
+/// The last `Sensors` frame a control step used.
+#[derive(Debug, Clone, Copy)]
+struct LastUsed {
+    /// When it arrived, µs.
+    at_us: u64,
+    /// Frames since that the algorithms did not see: discarded (implausible), and those lost
+    /// before a discarded one.
+    unseen: u8,
+}
+
 /// Events held for the runner; a few per call at most, so this is room to spare.
 const EVENT_CAPACITY: usize = 64;
 
@@ -199,7 +209,8 @@ pub struct ControllerNode {
     next_timeout_us: Option<u64>,
     /// When the timer sends the next zero command if no `Sensors` frame was answered.
     next_idle_us: u64,
-    last_used_us: Option<u64>,
+    /// The last frame the algorithm stepped on, and the frames discarded since.
+    last_used: Option<LastUsed>,
     /// The sender's sampling period, measured over many frames (see [`SamplePeriod`]).
     sample_period: SamplePeriod,
     control_time_us: u64,
@@ -323,7 +334,7 @@ impl ControllerNode {
             next_status_us: 0,
             next_timeout_us: None,
             next_idle_us: 0,
-            last_used_us: None,
+            last_used: None,
             sample_period: SamplePeriod::new(period_us),
             control_time_us: 0,
             held: PumpCommand { speed_rad_s: 0.0, enable: false },
@@ -466,13 +477,18 @@ impl ControllerNode {
     /// The interval this frame covers: in real time the sender's period measured over many
     /// frames ([`SamplePeriod`]: the arrival jitter of one frame is not the sampling's), in
     /// lock-step the configured one; either times one plus the frames lost.
+    ///
+    /// Frames discarded since the last one used count as lost: the algorithms saw none of them,
+    /// so their step spans those periods too (the observer, which predicts each sample from the
+    /// last used one, read a discarded frame's period of motion as a disturbance otherwise).
     fn interval_us(&mut self, now_us: u64, lost_frames: u8) -> u64 {
+        let unseen = lost_frames.saturating_add(self.last_used.map_or(0, |l| l.unseen));
         if self.config.lockstep {
-            return self.period_us * (1 + u64::from(lost_frames));
+            return self.period_us * (1 + u64::from(unseen));
         }
-        match self.last_used_us {
-            Some(last) => self.sample_period.interval_us(now_us.saturating_sub(last), lost_frames),
-            None => self.sample_period.covered_us(lost_frames),
+        match self.last_used {
+            Some(last) => self.sample_period.interval_us(now_us.saturating_sub(last.at_us), unseen),
+            None => self.sample_period.covered_us(unseen),
         }
     }
 
@@ -483,7 +499,7 @@ impl ControllerNode {
         let r = &self.recipe;
         self.controller = AnyController::new(r.algorithm, &r.controllers, &r.nominal, r.seed)?;
         self.control_time_us = 0;
-        self.last_used_us = None;
+        self.last_used = None;
         self.next_diag_step = self.stats.steps;
         let reference = &self.reference;
         self.soft_start = Some(SoftStart::new(self.supervisor.config(), x_m, |t| reference.at(t).x_m));
@@ -499,8 +515,8 @@ impl ControllerNode {
         // in the test VM: 12.9 mm after 138 ms, one counter step) moved that far, though the
         // sample's interval for the algorithms is one period. In lock-step the plant's time is
         // the frames' (a period each), whatever the wall clock did.
-        let window_us = match self.last_used_us {
-            Some(last) if !self.config.lockstep => dt_us.max(now_us.saturating_sub(last)),
+        let window_us = match self.last_used {
+            Some(last) if !self.config.lockstep => dt_us.max(now_us.saturating_sub(last.at_us)),
             _ => dt_us,
         };
         let verdict = self.supervisor.on_sensors(&sensors, window_us as f64 * 1e-6);
@@ -515,13 +531,20 @@ impl ControllerNode {
                 let dt_us = if verdict == Verdict::ArmedNow { self.period_us } else { dt_us };
                 self.control_step(now_us, sensors, dt_us, out);
             }
-            (Verdict::Discard, Mode::Armed) => self.repeat_held(out),
+            (Verdict::Discard, Mode::Armed) => {
+                // this frame and the ones lost before it: the next used frame's counter counts
+                // only from here
+                if let Some(last) = &mut self.last_used {
+                    last.unseen = last.unseen.saturating_add(1).saturating_add(lost_frames);
+                }
+                self.repeat_held(out);
+            }
             _ => self.zero_command(out),
         }
         if !matches!(verdict, Verdict::Step | Verdict::ArmedNow | Verdict::Discard) {
             // not stepped: the next step's interval starts from its own frame, not from before
             // a hold
-            self.last_used_us = None;
+            self.last_used = None;
         }
         self.follow_supervisor();
         self.status.clear(fault::SENSORS_TIMEOUT);
@@ -546,7 +569,7 @@ impl ControllerNode {
             self.push(Message::PumpCommand(self.held), out);
         }
         self.stats.steps += 1;
-        self.last_used_us = Some(now_us);
+        self.last_used = Some(LastUsed { at_us: now_us, unseen: 0 });
         self.control_time_us += dt_us;
         if self.stats.steps >= self.next_diag_step {
             self.next_diag_step = self.stats.steps + self.diag_every;
@@ -682,7 +705,7 @@ impl Node for ControllerNode {
             self.stats.timeouts += 1;
             self.supervisor.on_sensors_timeout();
             self.status.raise(fault::SENSORS_TIMEOUT);
-            self.last_used_us = None;
+            self.last_used = None;
             self.follow_supervisor();
             self.zero_command(out);
         }
@@ -691,7 +714,7 @@ impl Node for ControllerNode {
                 self.stats.timeouts += 1;
                 self.supervisor.on_sensors_timeout();
                 self.status.raise(fault::SENSORS_TIMEOUT);
-                self.last_used_us = None;
+                self.last_used = None;
                 self.next_timeout_us = None;
                 self.follow_supervisor();
                 // the safe state at once, then every period from the idle timer
@@ -1074,6 +1097,29 @@ mod tests {
         l.on_frame(1, &sensors(&mut tx, 0.25), &mut out);
         assert_eq!(l.last_step().unwrap().dt_s, 2e-3, "lock-step: the period times one plus the frame lost");
         assert!((l.control_time_s() - 3e-3).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_discarded_frame_counts_as_lost_in_the_next_steps_interval() {
+        // Defect: an implausible frame was not used, and the next one's interval was one period
+        // although the algorithms had seen nothing for two: the disturbance observer, predicting
+        // from the last used sample, read the missed period's motion as a load.
+        for lockstep in [false, true] {
+            let mut n = node_with(AlgorithmId::Pid, ControllerNodeConfig { lockstep, ..config(None) });
+            let mut tx = E2eSender::new(CanIds::default());
+            let mut out = Vec::new();
+            for k in 0..20u64 {
+                n.on_frame(k * 1000, &sensors(&mut tx, 0.25), &mut out);
+            }
+            assert_eq!(n.last_step().unwrap().dt_s, 1e-3);
+            let steps = n.stats().steps;
+            n.on_frame(20_000, &sensors(&mut tx, 0.35), &mut out);
+            assert_eq!((n.stats().steps, n.stats().implausible), (steps, 1), "the jump is not used");
+            n.on_frame(21_000, &sensors(&mut tx, 0.25), &mut out);
+            assert_eq!(n.last_step().unwrap().dt_s, 2e-3, "lockstep {lockstep}: two periods since the last used");
+            n.on_frame(22_000, &sensors(&mut tx, 0.25), &mut out);
+            assert_eq!(n.last_step().unwrap().dt_s, 1e-3, "lockstep {lockstep}: and one after it");
+        }
     }
 
     #[test]

@@ -23,8 +23,8 @@
 //! −ω (l1 = 3ω, l2 = 3ω², l3 = ω³, as Gao's bandwidth parameterisation of ADRC does; or, with
 //! `disturbance_bandwidth_rad_s`, two at −ω and the disturbance's at −ω_d), integrated
 //! by explicit Euler in sub-steps of at most `max_step_s`, the innovation ε taken at the sample
-//! and held over the period with the measurements. A period longer than that scheme is stable
-//! for (ω·dt past [`HELD_INNOVATION_MAX_OMEGA_DT`]: a lost frame, a slow sender) runs at poles
+//! and held over the period with the measurements. A period longer than that scheme is kept for
+//! (ω·dt past [`HELD_INNOVATION_MAX_OMEGA_DT`]: a lost frame, a slow sender) runs at poles
 //! scaled down to fit it, so the estimate moves continuously with dt; and a sample that comes
 //! after another interval than the last step predicted for has that prediction redone over the
 //! interval that passed. The sub-steps are for the friction term, not for ω: near v = 0 the
@@ -133,11 +133,12 @@ pub struct ObserverEstimate {
 /// is within the held innovation's range (ω·dt ≤ [`HELD_INNOVATION_MAX_OMEGA_DT`]), both scaled
 /// down to its edge beyond it.
 ///
-/// Why: one correction of a held innovation over a period is a step of ω·dt, and a step well
-/// past 1 overshoots and, repeated, diverges (a lost frame doubles the period; 15 lost, the E2E
-/// counter's most, make it 16×). Slowing the observer for that period keeps the step at the
-/// edge of the range, where it is stable whatever dt is, and the poles move continuously with
-/// dt, so a period measured a little long moves the estimate a little. The first guard, which
+/// Why: one correction of a held innovation over a period is a step of ω·dt, and the held
+/// scheme's error dynamics leave the unit circle near ω·dt = 0.7 (a lost frame doubles the
+/// period to 1.0 at the quiet ω; 15 lost, the E2E counter's most, make it 8). At 0.55 their
+/// spectral radius is 0.46–0.68 for any number of sub-steps (the linear part, friction aside:
+/// computed for 1 to 1000 sub-steps), so slowing the observer to that edge for a long period
+/// keeps it stable whatever dt is, and the poles move continuously with dt, so a period measured a little long moves the estimate a little. The first guard, which
 /// took the innovation again at each sub-step past the edge, was a second observer whose
 /// estimates settle half a period's motion apart from the held one's: a period that hovered at
 /// the edge switched between them every frame and stepped d̂ by hundreds of newtons.
@@ -215,13 +216,13 @@ impl DisturbanceObserver {
             self.state = Some(first);
             return first;
         };
-        if !(x_m.is_finite() && x3_n.is_finite() && dt_s > 0.0) {
+        if !(x_m.is_finite() && x3_n.is_finite() && dt_s.is_finite() && dt_s > 0.0) {
             return s; // nothing to learn from; hold
         }
         // The last step predicted this sample one period of its own length ahead. `dt_s` is the
         // interval that passed: a lost frame's is twice that, and a sender's drifting period is
         // a few µs off it. The prediction is redone over the interval that passed, or a lost
-        // frame at 0.1 m/s reads as 100 µm of innovation and steps d̂ by over a kilonewton.
+        // frame at 0.1 m/s reads as 100 µm of innovation and steps d̂ by hundreds of newtons.
         if let Some(last) = self.last_period.filter(|last| last.dt_s != dt_s) {
             s = self.predict(Period { dt_s, ..last }, mechanics);
         }
@@ -438,7 +439,14 @@ mod tests {
             last = obs.step(x, 0.0, &m, 1e-3);
         }
         let quiet = last;
-        for bad in [(f64::NAN, 1e-3), (f64::INFINITY, 1e-3), (0.25, 0.0), (0.25, -1e-3), (0.25, f64::NAN)] {
+        for bad in [
+            (f64::NAN, 1e-3),
+            (f64::INFINITY, 1e-3),
+            (0.25, 0.0),
+            (0.25, -1e-3),
+            (0.25, f64::NAN),
+            (0.25, f64::INFINITY),
+        ] {
             assert_eq!(obs.step(bad.0, 0.0, &m, bad.1), quiet, "{bad:?}");
         }
         assert!(quiet.noise_sigma_m.is_finite() && quiet.bandwidth_rad_s == 500.0, "{quiet:?}");
@@ -487,7 +495,7 @@ mod tests {
         // Defect: a sender a tenth slow (an emulator skipping periods on a busy host) gave
         // measured periods around 1.1 ms, ω·dt either side of 0.55 from one frame to the next,
         // and the observer switched between the held and the per-sub-step innovation with them.
-        // The two settle half a period's motion apart, so each switch stepped d̂ by about 350 N:
+        // The two settle half a period's motion apart, so each switch stepped d̂ by 350-470 N:
         // a full-reverse command for one period and chamber 1 at 0 bar (the demo's telemetry).
         let (steady, _) = largest_step_of_d(|_| 1.1e-3);
         let around = |k: usize| 1.1e-3 + 12e-6 * (k as f64 * std::f64::consts::TAU / 25.0).sin();
@@ -502,8 +510,9 @@ mod tests {
     fn a_lost_frame_is_no_kick() {
         // Defect: the last step predicts one period of its own length ahead; with a frame lost
         // the sample comes a period later, 100 µm on at 0.1 m/s, and that innovation stepped d̂
-        // by 1.4 kN (one frame in forty lost). The prediction is now redone over the interval
-        // that passed.
+        // by 270 N (one frame in forty lost; 1.4 kN with the poles scaled for the long period
+        // but the prediction not redone). The prediction is now redone over the interval that
+        // passed.
         let (steady, _) = largest_step_of_d(|_| 1e-3);
         for lost in [1, 3, 15] {
             let long = (1 + lost) as f64 * 1e-3;
