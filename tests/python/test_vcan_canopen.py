@@ -182,11 +182,17 @@ def test_cia402_capture_has_sync_pdos_and_heartbeats_at_their_rates():
     running = [t for t, _ in syncs if t_start < t < t_stop]
     assert len(running) >= MIN_PERIODS, len(running)
     # once per SYNC: the drive's TPDO (type 1) after each, the controller's RPDO after each step
-    # (a few more while walking the state machine; a VM stall may merge two periods)
-    for can_id, name in [(TPDO1, "TPDO"), (RPDO1, "RPDO")]:
+    # (more while walking the state machine and staging the stop). A VM stall delays answers
+    # into later periods, 0 in one and 2 or more in the next: 14 % of the periods in one run,
+    # with SYNC gaps up to 92 ms, and every SYNC still answered (390 TPDOs in 390 periods). So
+    # the count over the run is judged closely, and the periods with exactly one loosely.
+    periods = len(running) - 1
+    for can_id, name, extra in [(TPDO1, "TPDO", 0), (RPDO1, "RPDO", periods // 4)]:
         ts = [t for t, _ in std(rows, can_id)]
-        per = collections.Counter(bisect.bisect_left(ts, b) - bisect.bisect_left(ts, a) for a, b in zip(running, running[1:]))
-        assert per[1] >= 0.95 * (len(running) - 1), f"{name}s per SYNC period: {dict(per)}"
+        counts = [bisect.bisect_left(ts, b) - bisect.bisect_left(ts, a) for a, b in zip(running, running[1:])]
+        per = collections.Counter(counts)
+        assert periods - 5 <= sum(counts) <= periods + extra, f"{sum(counts)} {name}s in {periods} SYNC periods: {dict(per)}"
+        assert per[1] >= 0.8 * periods, f"{name}s per SYNC period: {dict(per)}"
     # the end of the run: target 0, then disable operation (repeated each SYNC until the
     # statusword confirms, when the stop is staged), then NMT stop
     tail = stop_tail([rpdo(d) for t, d in std(rows, RPDO1) if t < t_stop])
