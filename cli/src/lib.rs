@@ -152,6 +152,16 @@ pub fn load_or_default<T: Default, E: std::fmt::Display>(
 /// from it must fit the clock and a `usize` (1e300 panicked in `Duration::from_secs_f64`).
 pub const MAX_DURATION_S: f64 = 1.0e9;
 
+/// Checks a `--duration` of seconds: in (0, [`MAX_DURATION_S`]], or a usage error that gives the
+/// range and ends with `hint` (what else the user can do, or empty).
+pub fn check_duration(duration_s: f64, hint: &str) -> anyhow::Result<()> {
+    if duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S {
+        Ok(())
+    } else {
+        Err(usage(format!("--duration {duration_s} must be a number of seconds in (0, {MAX_DURATION_S:e}]{hint}")))
+    }
+}
+
 /// Creates an output directory the user named (`--out`) and any missing parents; one that cannot
 /// be created (a path under a file, a read-only place) is the user's to fix: a usage error.
 pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {
@@ -185,5 +195,15 @@ mod tests {
         }
         assert!(AlgorithmArg::All.one("x").is_err());
         assert_eq!(AlgorithmArg::All.algorithms(), AlgorithmId::ALL);
+    }
+
+    #[test]
+    fn a_duration_outside_its_range_is_a_usage_error_with_the_hint() {
+        assert!(check_duration(0.1, "").is_ok() && check_duration(MAX_DURATION_S, "").is_ok());
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY, 1e300] {
+            let Err(e) = check_duration(bad, " (or leave it out)") else { panic!("{bad} accepted") };
+            assert!(e.chain().any(|c| c.downcast_ref::<UsageError>().is_some()), "{e}");
+            assert!(e.to_string().starts_with("--duration") && e.to_string().ends_with("(or leave it out)"), "{e}");
+        }
     }
 }

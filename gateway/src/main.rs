@@ -167,9 +167,8 @@ struct DemoArgs {
 
 fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("gateway demo")?;
-    if !(args.duration.is_finite() && args.duration > 0.0) {
-        return Err(usage(format!("--duration {} must be > 0", args.duration)));
-    }
+    // before the Zenoh session opens (the rig checks it again, as its own input)
+    ehps_cli::check_duration(args.duration, "")?;
     let interface = args.bus.clone().unwrap_or_else(|| "inproc".into());
     let (gateway, zenoh) = args.telemetry.configs(&interface)?;
     let endpoints = ZenohArgs::banner(&zenoh);

@@ -80,12 +80,7 @@ fn part_path(out: &Path) -> PathBuf {
 /// Checks `--duration` and `--rig`, each a usage error saying what to fix.
 fn check_args(args: &RecordArgs) -> anyhow::Result<()> {
     if let Some(d) = args.duration {
-        if !(d.is_finite() && d > 0.0 && d <= ehps_cli::MAX_DURATION_S) {
-            return Err(usage(format!(
-                "--duration {d} must be a number of seconds in (0, {:e}] (leave it out to record until Ctrl-C)",
-                ehps_cli::MAX_DURATION_S
-            )));
-        }
+        ehps_cli::check_duration(d, " (leave it out to record until Ctrl-C)")?;
     }
     if let Some(rig) = &args.rig {
         ehps_telemetry::gateway::validate_rig(rig).map_err(usage)?;

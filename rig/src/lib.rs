@@ -137,9 +137,7 @@ struct Progress {
 pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
     let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints, dashboard } =
         options;
-    if !(duration_s.is_finite() && duration_s > 0.0 && duration_s <= ehps_cli::MAX_DURATION_S) {
-        return Err(usage(format!("--duration {duration_s} must be in (0, {:e}] s", ehps_cli::MAX_DURATION_S)));
-    }
+    ehps_cli::check_duration(duration_s, "")?;
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
     ehps_cli::create_output_dir(&out)?;
     // Both watchdogs wait 100 periods rather than 3: the demo runs on desktops and virtual

@@ -86,12 +86,18 @@ pub fn resident_kib() -> u64 {
         .unwrap_or(0)
 }
 
+/// Longest soak, minutes (about 19 years).
+const MAX_SOAK_MINUTES: f64 = 1.0e7;
+
 /// Runs the soak. The controller is armed at start and follows the paper's sinusoid for the whole
 /// run.
 pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakReport> {
     // bounded so that the end is a time the clock can hold (1e300 minutes panicked)
-    if !(options.duration_s.is_finite() && options.duration_s > 0.0 && options.duration_s <= 6.0e8) {
-        return Err(usage(format!("--minutes must be in (0, 1e7] (got {} min)", options.duration_s / 60.0)));
+    if !(options.duration_s.is_finite() && options.duration_s > 0.0 && options.duration_s <= MAX_SOAK_MINUTES * 60.0) {
+        return Err(usage(format!(
+            "--minutes must be in (0, {MAX_SOAK_MINUTES:e}] (got {} min)",
+            options.duration_s / 60.0
+        )));
     }
     let plant_config = PlantNodeConfig { rate_hz: options.rate_hz, ..PlantNodeConfig::default() };
     let mut plant =
