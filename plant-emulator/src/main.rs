@@ -84,6 +84,8 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         periods = s.periods,
         commands = s.commands,
         overruns = s.overruns,
+        caught_up = s.caught_up,
+        skipped = s.skipped,
         safe_stops = s.safe_stops,
         sent = report.sent,
         bus_errors = report.bus_errors,

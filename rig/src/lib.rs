@@ -69,8 +69,11 @@ pub struct DemoSummary {
     pub queue_drops: u64,
     /// Times the controller's watchdog fired.
     pub controller_timeouts: u64,
-    /// Real-time periods the plant started late.
+    /// Times the plant's timer was late by more than a period.
     pub plant_overruns: u64,
+    /// Periods the plant integrated late in those overruns' catch-ups (no `Sensors` frame of
+    /// their own).
+    pub plant_caught_up: u64,
     /// Times the plant's watchdog stopped the pump (each one restarts the scenario).
     pub plant_safe_stops: u64,
     /// Times the controller armed (1 in a run without a safe stop).
@@ -97,6 +100,7 @@ impl DemoSummary {
             "queue_drops": self.queue_drops,
             "controller_timeouts": self.controller_timeouts,
             "plant_overruns": self.plant_overruns,
+            "plant_caught_up": self.plant_caught_up,
             "plant_safe_stops": self.plant_safe_stops,
             "controller_arms": self.controller_arms,
             "controller_invalid_frames": self.controller_invalid_frames,
@@ -324,6 +328,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         queue_drops: counters.queue_drops.load(Ordering::Relaxed),
         controller_timeouts: controller.stats().timeouts,
         plant_overruns: plant.stats().overruns,
+        plant_caught_up: plant.stats().caught_up,
         plant_safe_stops: plant.stats().safe_stops,
         controller_arms: controller.stats().arms,
         controller_invalid_frames: progress.invalid_frames,

@@ -44,9 +44,14 @@ pub struct SoakReport {
     pub periods_expected: u64,
     /// Periods it integrated.
     pub periods: u64,
-    /// Real-time periods the plant started more than a period late (each skips the lost ones).
+    /// Times the plant's timer was late by more than a period (each integrates the periods it
+    /// missed, up to a limit, and sends one `Sensors` frame after them).
     pub plant_overruns: u64,
-    /// Periods lost: expected minus integrated.
+    /// Periods the plant integrated late, in an overrun's catch-up, with no `Sensors` frame of
+    /// their own.
+    pub plant_caught_up: u64,
+    /// Periods without a `Sensors` frame of their own: expected minus those sent (the caught-up
+    /// ones, those of stalls beyond the catch-up's limit, and the clock's remainder).
     pub missed_periods: u64,
     /// Control steps taken.
     pub steps: u64,
@@ -176,7 +181,8 @@ pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakRep
         periods_expected,
         periods: plant.stats().periods,
         plant_overruns: plant.stats().overruns,
-        missed_periods: periods_expected.saturating_sub(plant.stats().periods),
+        plant_caught_up: plant.stats().caught_up,
+        missed_periods: periods_expected.saturating_sub(plant.stats().periods - plant.stats().caught_up),
         steps: controller.stats().steps,
         sensors_by_class: FrameClass::ALL.iter().map(|c| (c.name(), frames[c.index()])).collect(),
         controller_timeouts: controller.stats().timeouts,

@@ -131,7 +131,8 @@ def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     (out("kill-ctrl.delay")).write_text(f"{delay:.4f}\n")
     # it checks the silence once a period, so it acts at its fourth period after the command. That
     # is judged in its own periods, as in the kill trials below, since a VM stall stretches the
-    # wall time (a stalled plant skips periods: fewer then; a fifth for one that read the last
+    # wall time (a stalled plant catches up on periods without sending their frames, or skips
+    # them: fewer then; a fifth for one that read the last
     # command late). No upper bound in wall time: the run is stopped 1 s after the kill, and the
     # plant's shutdown reports a safe stop too
     assert 2.5 * PERIOD <= delay, "waits three periods, not fewer"
@@ -324,7 +325,8 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     # killed controller: the plant notices at its next period after three (it checks the silence
     # once a period), so at its fourth. That is judged in the plant's periods, since a VM stall
     # delays it in wall time (309 and 339 ms seen against 4 periods + 100 ms, in 1 of 50 trials
-    # each time) while the stalled plant skips periods rather than sending them late. One period
+    # each time) while the stalled plant catches up on periods without their frames (or skips
+    # them) rather than sending them late. One period
     # more is allowed for a stall that makes the plant read the last command after its next period
     # had begun. In wall time only the lower bound is judged for it (the plant is stopped 0.6 s
     # after the kill, and its shutdown reports a safe stop too); the exact periods are unit-tested

@@ -21,8 +21,10 @@ fn a_short_soak_reports_periods_sequence_errors_trips_and_memory() {
     // how close the loop kept to its rate is the machine's figure, reported above, not asserted
     // (CI once ran it at 80 % with the machine loaded); what must hold is that it ran and counted
     assert!(n("periods") > 0.0 && n("periods") <= n("periods_expected") + 1.0, "periods counted");
-    assert_eq!(n("missed_periods"), (n("periods_expected") - n("periods")).max(0.0));
-    assert!(n("steps") > 0.0 && n("steps") <= n("periods"));
+    // a late period is integrated in its overrun's catch-up but has no Sensors frame of its own
+    let sent = n("periods") - n("plant_caught_up");
+    assert_eq!(n("missed_periods"), (n("periods_expected") - sent).max(0.0));
+    assert!(n("steps") > 0.0 && n("steps") <= sent + 1.0, "one step a measurement at most (and the first)");
     for k in ["controller_timeouts", "controller_trips", "plant_overruns", "reaction_p50_us", "reaction_p99_us"] {
         n(k);
     }

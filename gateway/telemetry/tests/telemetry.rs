@@ -340,11 +340,15 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
         assert!(counters.frames.load(Ordering::Relaxed) > 100, "cycle {cycle} saw the bus");
     }
     let (ctrl, plant) = loop_thread.join().unwrap();
-    // undisturbed: every Sensors frame the plant sent reached the controller, and every one
-    // after arming (ten frames) was a step
-    assert!(ctrl.frames[0] + 2 >= plant.periods && ctrl.steps + 12 >= ctrl.frames[0], "{ctrl:?} {plant:?}");
+    // undisturbed: every Sensors frame the plant sent (one a period, but one for all the periods
+    // of a late timer's catch-up, whose lost frames its counter says) reached the controller and
+    // was used, and every one after arming (ten frames) was a step
+    let sent = plant.periods - plant.caught_up;
+    let used = ctrl.frames[FrameClass::Ok.index()] + ctrl.frames[FrameClass::LostFrames.index()];
+    assert!(used + 2 >= sent && ctrl.steps + 12 >= used, "{ctrl:?} {plant:?}");
     // 3 s of control time (the sender's measured period): at most 3000 steps, fewer by the periods
-    // this machine's stalls made the plant skip (2685 seen with the other tests running beside it)
+    // this machine's stalls made the plant catch up on (2685 seen with the other tests running
+    // beside it, when they were skipped)
     assert!((2000..=3000).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
     assert_eq!((ctrl.timeouts, ctrl.trips), (0, 0), "no Sensors frame was late by 100 periods");
     assert_eq!(plant.safe_stops, 0, "no command was late by 100 periods");

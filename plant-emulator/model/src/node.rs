@@ -3,8 +3,14 @@
 //! controller and reports in `Status`.
 //!
 //! Two modes. **Real time**: the runner's timer fires once per period; the node integrates one
-//! period with the command it holds and sends `Sensors`. Late timers are counted as overruns and
-//! the lost periods are skipped, not replayed. **Lock-step**: each valid command advances exactly
+//! period with the command it holds and sends `Sensors`. A timer late by more than a period counts
+//! one overrun, and the periods it missed are integrated then, each measured and its frame lost
+//! (its E2E counter value spent, the frame not sent), and the last one sent: to the controller
+//! the host's stall is frames lost on the bus, which its counter says, so its interval is the
+//! time the plant moved. At most `[e2e] max_delta_counter − 1` periods are caught up so (2 by
+//! default: a larger counter jump is a wrong sequence, and the frames after it are refused); the
+//! periods of a longer stall beyond those are skipped, neither integrated nor counted, and the
+//! plant's time falls behind the clock by them. **Lock-step**: each valid command advances exactly
 //! one period, as fast as the loop goes, deterministically; `Sync` carries the period number.
 //!
 //! Watchdog: after the first valid command, `watchdog_periods` periods (real time) or as many
@@ -97,8 +103,16 @@ pub struct PlantStats {
     pub frames: [u64; FrameClass::COUNT],
     /// Valid commands applied.
     pub commands: u64,
-    /// Real-time periods that started late by more than a period (and were skipped).
+    /// Real-time timers late by more than a period (each catches up on the periods it missed).
     pub overruns: u64,
+    /// Real-time periods integrated late, in an overrun's catch-up, their `Sensors` frame lost
+    /// (its counter value spent, the frame not sent); included in `periods`.
+    pub caught_up: u64,
+    /// Real-time periods skipped, neither integrated nor counted: those of a stall beyond what
+    /// the E2E counter can say was lost (`max_delta_counter − 1` periods). (The CiA 402 rig
+    /// brings its model up to each event's time in steps, not periods, and leaves this and
+    /// `caught_up` at 0.)
+    pub skipped: u64,
     /// Times the watchdog fired.
     pub safe_stops: u64,
 }
@@ -265,6 +279,13 @@ impl PlantNode {
         self.last_measurement = [out.get(first).copied(), out.get(first + 1).copied()];
     }
 
+    /// A period's measurement lost to a stall: taken (the sensor noise runs on as it would
+    /// have) and encoded (its counter value spent, so the receiver counts it lost), not sent.
+    fn lose_sensors(&mut self) {
+        let m = self.sensors.measure(&self.plant.state());
+        let _ = self.tx.encode(&Message::Sensors(m));
+    }
+
     /// The last measurement again, byte for byte: a receiver that got the first copy rejects this
     /// one as a repeated counter, one that lost it takes it, and no period is stepped twice.
     fn resend_sensors(&mut self, out: &mut Vec<CanFrame>) {
@@ -315,6 +336,16 @@ impl PlantNode {
         if self.state() != NodeState::Fault {
             self.status.set_trip_cause(cause);
             self.set_state(NodeState::Fault);
+        }
+    }
+
+    /// The real-time watchdog at `at_us`: no valid command for `watchdog_periods` periods
+    /// before it is a safe stop.
+    fn watch_for_silence(&mut self, at_us: u64) {
+        if let Some(last) = self.last_command_us {
+            if at_us.saturating_sub(last) > u64::from(self.config.watchdog_periods) * self.period_us {
+                self.enter_safe_stop();
+            }
         }
     }
 
@@ -413,19 +444,28 @@ impl Node for PlantNode {
                 }
             }
         } else {
-            while now_us >= self.next_period_us {
-                if now_us >= self.next_period_us + self.period_us {
-                    // more than a period late: skip the lost periods, count one overrun
-                    let behind = (now_us - self.next_period_us) / self.period_us;
-                    self.next_period_us += behind * self.period_us;
+            if now_us >= self.next_period_us {
+                // The periods from next_period_us to now: all but the last are late. The plant
+                // kept moving while the host stalled, so they are integrated (each with the
+                // watchdog as it stood at its own start) and their measurements lost, as many as
+                // the counter can say; the last one goes out.
+                let late = (now_us - self.next_period_us) / self.period_us;
+                if late > 0 {
                     self.stats.overruns += 1;
                     self.status.raise(fault::OVERRUN);
                 }
-                if let Some(last) = self.last_command_us {
-                    if now_us.saturating_sub(last) > u64::from(self.config.watchdog_periods) * self.period_us {
-                        self.enter_safe_stop();
-                    }
+                let can_lose = u64::from(self.config.e2e.max_delta_counter.saturating_sub(1));
+                let skipped = late.saturating_sub(can_lose);
+                self.stats.skipped += skipped;
+                self.next_period_us += skipped * self.period_us;
+                for _ in skipped..late {
+                    self.watch_for_silence(self.next_period_us);
+                    self.integrate_period();
+                    self.lose_sensors();
+                    self.next_period_us += self.period_us;
+                    self.stats.caught_up += 1;
                 }
+                self.watch_for_silence(self.next_period_us);
                 self.advance(out);
                 self.next_period_us += self.period_us;
             }
@@ -491,10 +531,71 @@ mod tests {
         }
         assert_eq!(sent, 100);
         assert_eq!(n.stats().overruns, 0);
+        assert_eq!(n.stats().periods, 100);
         out.clear();
-        n.on_timer(100_000 + 5_500, &mut out); // 5.5 periods late
+        n.on_timer(101_000 + 5_500, &mut out); // 5.5 periods late
         assert_eq!(n.stats().overruns, 1);
-        assert_eq!(sensors_in(&out), 1, "lost periods are skipped, not replayed");
+        assert_eq!(sensors_in(&out), 1, "one measurement after the catch-up");
+        // the default max_delta_counter of 3 says two lost frames: two of the five late periods
+        // are integrated, three skipped
+        let s = n.stats();
+        assert_eq!((s.periods, s.caught_up, s.skipped), (103, 2, 3));
+        assert!((n.plant().time_s() - 0.103).abs() < 1e-9, "{}", n.plant().time_s());
+        // on time again: one period, no overrun
+        out.clear();
+        n.on_timer(107_000, &mut out);
+        assert_eq!((n.stats().periods, n.stats().overruns, sensors_in(&out)), (104, 1, 1));
+    }
+
+    /// A stalled host: the plant keeps moving under the command it holds, as the pump did, and the
+    /// late periods' frames are lost on the wire as the counter says; beyond what the counter can
+    /// say the rest is skipped and counted.
+    #[test]
+    fn a_stall_is_integrated_as_lost_frames_up_to_what_the_counter_can_say() {
+        // 50 periods with a command each, then the timer `late` periods late; the frames sent
+        let run = |late: u64| {
+            let mut n = node(false);
+            let mut tx = E2eSender::new(CanIds::default());
+            let mut out = Vec::new();
+            n.on_timer(0, &mut out);
+            for k in 1..=50u64 {
+                n.on_frame(k * 1000 - 500, &command(&mut tx, 100.0), &mut out);
+                n.on_timer(k * 1000, &mut out);
+            }
+            let mut after = Vec::new();
+            n.on_timer(51_000 + late * 1000, &mut after);
+            (n, out, after)
+        };
+        let sensors = |frames: &[CanFrame]| -> Vec<CanFrame> {
+            frames.iter().filter(|f| f.standard_id() == Some(CanIds::default().sensors)).copied().collect()
+        };
+        // on time, for comparison: periods 51, 52 and 53 each sent
+        let (mut smooth, _, _) = run(0);
+        let mut on_time = Vec::new();
+        for k in 52..=53u64 {
+            smooth.on_timer(k * 1000, &mut on_time);
+        }
+        // two periods late: 51 and 52 integrated and lost, 53 sent, the same frame to the byte
+        // (the same plant state, counter value and sensor noise)
+        let (late, before, after) = run(2);
+        assert_eq!(late.plant().state(), smooth.plant().state(), "the catch-up is the periods as they would have run");
+        assert_eq!(sensors(&after), sensors(&on_time)[1..], "one frame: period 53's");
+        assert_eq!((late.stats().caught_up, late.stats().skipped), (2, 0));
+        assert_eq!(late.state(), smooth.state(), "the watchdog at each period's own time (3.5 ms silent at 53)");
+        let mut rx = E2eReceiver::new(CanIds::default());
+        for f in sensors(&before) {
+            rx.check(&f).unwrap();
+        }
+        assert_eq!(rx.check(&sensors(&after)[0]).unwrap().lost_frames, 2, "the receiver counts the stall's periods");
+        // 200 periods late: two caught up (with the safe stop's ramp, no command for 200 ms),
+        // 198 skipped
+        let (long, _, after) = run(200);
+        let s = long.stats();
+        assert_eq!((s.periods, s.caught_up, s.skipped, s.overruns), (53, 2, 198, 1));
+        assert_eq!(sensors(&after).len(), 1);
+        assert_eq!(long.state(), NodeState::SafeStop);
+        assert!(long.speed_rad_s() < 100.0, "ramping down: {}", long.speed_rad_s());
+        assert!((long.plant().time_s() - 0.053).abs() < 1e-9, "{}", long.plant().time_s());
     }
 
     #[test]
