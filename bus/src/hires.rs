@@ -1,6 +1,7 @@
 //! A timer with the resolution of the OS (tens of microseconds) instead of tokio's millisecond
 //! wheel: a helper thread waits on a condition variable until the deadline and wakes the runner.
-//! A 1 kHz real-time plant paced by tokio alone wakes up to 1 ms late, and periods get skipped.
+//! A 1 kHz real-time plant paced by tokio alone wakes up to 1 ms late, and periods come late
+//! (caught up on or skipped, their frames lost).
 
 use std::sync::{Arc, Condvar, Mutex};
 use std::thread::JoinHandle;

@@ -74,6 +74,8 @@ pub struct DemoSummary {
     /// Periods the plant integrated late in those overruns' catch-ups (no `Sensors` frame of
     /// their own).
     pub plant_caught_up: u64,
+    /// Periods of the plant's stalls beyond the catch-up: neither integrated nor sent.
+    pub plant_skipped: u64,
     /// Times the plant's watchdog stopped the pump (each one restarts the scenario).
     pub plant_safe_stops: u64,
     /// Times the controller armed (1 in a run without a safe stop).
@@ -101,6 +103,7 @@ impl DemoSummary {
             "controller_timeouts": self.controller_timeouts,
             "plant_overruns": self.plant_overruns,
             "plant_caught_up": self.plant_caught_up,
+            "plant_skipped": self.plant_skipped,
             "plant_safe_stops": self.plant_safe_stops,
             "controller_arms": self.controller_arms,
             "controller_invalid_frames": self.controller_invalid_frames,
@@ -329,6 +332,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
         controller_timeouts: controller.stats().timeouts,
         plant_overruns: plant.stats().overruns,
         plant_caught_up: plant.stats().caught_up,
+        plant_skipped: plant.stats().skipped,
         plant_safe_stops: plant.stats().safe_stops,
         controller_arms: controller.stats().arms,
         controller_invalid_frames: progress.invalid_frames,

@@ -50,6 +50,8 @@ pub struct SoakReport {
     /// Periods the plant integrated late, in an overrun's catch-up, with no `Sensors` frame of
     /// their own.
     pub plant_caught_up: u64,
+    /// Periods of stalls beyond the catch-up: neither integrated nor sent.
+    pub plant_skipped: u64,
     /// Periods without a `Sensors` frame of their own: expected minus those sent (the caught-up
     /// ones, those of stalls beyond the catch-up's limit, and the clock's remainder).
     pub missed_periods: u64,
@@ -182,6 +184,7 @@ pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakRep
         periods: plant.stats().periods,
         plant_overruns: plant.stats().overruns,
         plant_caught_up: plant.stats().caught_up,
+        plant_skipped: plant.stats().skipped,
         missed_periods: periods_expected.saturating_sub(plant.stats().periods - plant.stats().caught_up),
         steps: controller.stats().steps,
         sensors_by_class: FrameClass::ALL.iter().map(|c| (c.name(), frames[c.index()])).collect(),

@@ -112,7 +112,8 @@ def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_pe
 
 def plant_periods(rows, after, until):
     """The plant's periods in (after, until]: its Sensors frames, one a period (a stalled plant
-    skips late periods rather than sending them late, so a stall does not add to the count)."""
+    catches up on late periods without their frames, or skips them, rather than sending them
+    late, so a stall does not add to the count)."""
     return sum(1 for t, i, _ in rows if i == SENSORS and after < t <= until)
 
 

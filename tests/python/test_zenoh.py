@@ -101,8 +101,8 @@ def test_a_python_subscriber_reads_every_key(tmp_path):
     # no kick: the disturbance observer once switched schemes on a period measured either side of
     # its held range (a busy host), and the command went full reverse for one period, about
     # 600 rad/s from one frame to the next, and chamber 1 to 0 bar; a healthy run's largest step
-    # between enabled commands is about 40 rad/s, and 120-150 after a stall whose two lost frames
-    # the plant emulator caught up on (2026-12-21, with two busy loops beside the demo)
+    # between enabled commands is 20-40 rad/s, and 80-90 with two busy loops beside the demo,
+    # whose stalls the plant emulator catches up on, a lost frame each (2026-12-21)
     # (consecutive by the telemetry's sequence number, which does not wrap as the 4-bit counter does)
     numbered = list(zip(seqs["ehps/pytest/command"], commands))
     steps = [abs(b["speed_rad_s"] - a["speed_rad_s"]) for (i, a), (j, b) in zip(numbered, numbered[1:])

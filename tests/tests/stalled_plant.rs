@@ -1,8 +1,9 @@
 //! A real-time plant emulator on a host that stalls: its timer comes late (by 1 to 2.5 periods)
 //! in one period of five, on a virtual clock driven here, deterministic. The late periods are
-//! integrated and their `Sensors` frames lost as the E2E counter says, so the controller's
-//! control time (the sum of the intervals it measured) stays the plant's simulated time and the
-//! loop tracks as on a host that does not stall.
+//! integrated and their `Sensors` frames lost as the E2E counter says (`catch_up_periods = 2`,
+//! with the controller's watchdog at 100 periods as in the demo), so the controller's control
+//! time (the sum of the intervals it measured) stays the plant's simulated time and the loop
+//! tracks as on a host that does not stall.
 #![allow(clippy::unwrap_used)]
 
 use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
@@ -16,7 +17,8 @@ use rand::{Rng, SeedableRng};
 /// Where the run ended: (control time, plant time, largest |e| after 2 s, periods caught up).
 fn run_with_a_stalling_plant(late_one_in: u32) -> (f64, f64, f64, u64) {
     let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
-    let plant_config = PlantNodeConfig { sensors: SensorConfig::default(), ..PlantNodeConfig::default() };
+    let plant_config =
+        PlantNodeConfig { catch_up_periods: 2, sensors: SensorConfig::default(), ..PlantNodeConfig::default() };
     let mut plant = PlantNode::new(plant, plant_config).unwrap();
     // the watchdog of the demo: a stall here is up to 3.5 periods without a frame
     let config = ControllerNodeConfig { duration_s: Some(6.0), arm: true, watchdog_periods: 100, ..Default::default() };

@@ -13,10 +13,10 @@
 //! configured one is found within tens of frames (a running mean of the first 64 gaps, then an
 //! exponential one over 64), and lost frames count through the E2E counter. What it does not do:
 //! see a sender that stops sampling without losing a counter value (the plant emulator spends
-//! the counter values of the periods it catches up on after a stall, up to two; beyond those it
-//! skips periods, and its own time then stands still too), or a period beyond 4× or below ¼ of
-//! the configured one (each gap is clamped there, so one long stall moves the estimate by a few
-//! per cent at most).
+//! the counter values of the periods it catches up on after a stall, `catch_up_periods` of them;
+//! beyond those it skips periods, and its own time then stands still too), or a period beyond 4×
+//! or below ¼ of the configured one (each gap is clamped there and then counts once, whatever
+//! the frames it covers, so one long stall moves the estimate by a few per cent at most).
 
 /// How many gaps the estimate averages over once it has seen that many.
 const WINDOW: f64 = 64.0;
@@ -40,17 +40,22 @@ impl SamplePeriod {
 
     /// The interval a frame covers that arrived `gap_us` after the last one used, with
     /// `lost_frames` missing in between by its counter; the gap also updates the estimate, as
-    /// one gap per frame it covers.
+    /// one gap per frame it covers (once, if it had to be clamped).
     ///
     /// Why per frame: a sender that stalls sends the frame that ends the stall late, after the
     /// lost ones (a plant emulator catching up on its periods), and the next on time, soon after.
     /// A stall of 1.8 periods reads as a gap of 2.8 periods over two frames, then one of 0.2: 1.4
     /// and 0.25 a frame (clamped), whose plain mean, 0.83, would take 17 % off the estimate, where
-    /// three frames in three periods are 1.02.
+    /// three frames in three periods are 1.02. Why once when clamped: such a gap is a stall, not
+    /// the sender's sampling, and counted for each frame it would move the estimate that many
+    /// times as far (14 % for a 50 ms stall with two frames lost, where once is 4.7 %).
     pub fn interval_us(&mut self, gap_us: u64, lost_frames: u8) -> u64 {
         let frames = 1.0 + f64::from(lost_frames);
-        let per_frame = (gap_us as f64 / frames).clamp(self.configured_us / CLAMP, self.configured_us * CLAMP);
-        for _ in 0..=lost_frames {
+        let (lo, hi) = (self.configured_us / CLAMP, self.configured_us * CLAMP);
+        let raw = gap_us as f64 / frames;
+        let per_frame = raw.clamp(lo, hi);
+        let weight = if (lo..=hi).contains(&raw) { lost_frames } else { 0 };
+        for _ in 0..=weight {
             self.gaps = (self.gaps + 1.0).min(WINDOW);
             self.estimate_us += (per_frame - self.estimate_us) / self.gaps;
         }
@@ -83,7 +88,8 @@ mod tests {
 
     /// A sender that stalls and catches up: in one period of five the frame comes 1.8 periods
     /// late with one lost before it, and the next on time. Every frame covers its periods: the
-    /// estimate stays the period, where an average over the frames received took 10 % off it.
+    /// estimate stays the period, where an average over the frames received took 9 % off it;
+    /// and a long stall with frames lost moves it as a long stall without.
     #[test]
     fn a_late_frame_after_lost_ones_weighs_as_the_frames_it_covers() {
         let mut p = SamplePeriod::new(1000);
@@ -98,6 +104,9 @@ mod tests {
         // 5000 periods of 1 ms in 1000 cycles; the clamp at a quarter period reads 0.2 ms as 0.25
         assert!((4_950_000..=5_070_000).contains(&covered), "{covered} µs for 5 s");
         assert!((990..=1020).contains(&p.covered_us(0)), "{}", p.covered_us(0));
+        let before = p.covered_us(0);
+        p.interval_us(50_000, 2);
+        assert!(p.covered_us(0) - before < 60, "{before} -> {} µs", p.covered_us(0));
     }
 
     #[test]

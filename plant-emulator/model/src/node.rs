@@ -4,16 +4,21 @@
 //!
 //! Two modes. **Real time**: the runner's timer fires once per period; the node integrates one
 //! period with the command it holds and sends `Sensors`. A timer late by more than a period counts
-//! one overrun, and the periods it missed are integrated then, each measured and its frame lost
-//! (its E2E counter value spent, the frame not sent), and the last one sent: to the controller
-//! the host's stall is frames lost on the bus, which its counter says, so its interval is the
-//! time the plant moved. At most `[e2e] max_delta_counter − 1` periods are caught up so (2 by
-//! default: a larger counter jump is a wrong sequence, and the frames after it are refused); the
-//! periods of a longer stall beyond those are skipped, neither integrated nor counted, and the
-//! plant's time falls behind the clock by them. **Lock-step**: each valid command advances exactly
+//! one overrun, and up to `catch_up_periods` (1) of the periods it missed are integrated then,
+//! each measured and its frame lost (its E2E counter value spent, the frame not sent), before the
+//! current one is integrated and sent: to the controller the host's stall is frames lost on the
+//! bus, which its counter says, so its interval is the time the plant moved. The periods of a
+//! longer stall beyond those are skipped, neither integrated nor counted, and the plant's time
+//! falls behind the clock by them. Why a limit, and 1: the counter jump the controller sees is
+//! the periods caught up plus any frame the bus lost beside them, and a jump beyond its
+//! `[e2e] max_delta_counter` (3) is a wrong sequence whose following frames are refused until the
+//! counter comes round; one period caught up leaves one bus loss of margin, and keeps the gap
+//! between frames (two periods and the lateness) within the controller's default three-period
+//! watchdog. **Lock-step**: each valid command advances exactly
 //! one period, as fast as the loop goes, deterministically; `Sync` carries the period number.
 //!
-//! Watchdog: after the first valid command, `watchdog_periods` periods (real time) or as many
+//! Watchdog: after the first valid command, `watchdog_periods` periods (real time, judged at
+//! each period's own start, also in a catch-up, not when a late timer ran it) or as many
 //! unanswered re-sends of `Sensors` (lock-step, one every `lockstep_timeout_s`) without a valid
 //! command put the node in safe stop: the pump speed ramps to zero over `ramp_time_s` while the
 //! model keeps running in real time. A valid command resumes.
@@ -45,6 +50,11 @@ pub struct PlantNodeConfig {
     pub lockstep: bool,
     /// Periods without a valid command before the safe stop.
     pub watchdog_periods: u32,
+    /// Real time: most late periods a late timer integrates, their `Sensors` frames lost (see
+    /// the module's notes), 0..=14; the rest of a longer stall is skipped. At most the
+    /// controller's `[e2e] max_delta_counter` − 1, less one for each frame the bus may lose
+    /// beside a stall.
+    pub catch_up_periods: u32,
     /// Lock-step only: wall time before `Sensors` is sent again when no command came, s.
     pub lockstep_timeout_s: f64,
     /// Time for the safe stop to ramp the pump from full speed to zero, s.
@@ -83,6 +93,7 @@ impl Default for PlantNodeConfig {
             rate_hz: 1000.0,
             lockstep: false,
             watchdog_periods: 3,
+            catch_up_periods: 1,
             lockstep_timeout_s: 0.05,
             ramp_time_s: 0.05,
             status_period_s: 0.1,
@@ -103,15 +114,15 @@ pub struct PlantStats {
     pub frames: [u64; FrameClass::COUNT],
     /// Valid commands applied.
     pub commands: u64,
-    /// Real-time timers late by more than a period (each catches up on the periods it missed).
+    /// Real-time timers late by more than a period (the native node catches up on some of the
+    /// periods missed; the CiA 402 rig counts a catch-up of more than 0.1 s).
     pub overruns: u64,
     /// Real-time periods integrated late, in an overrun's catch-up, their `Sensors` frame lost
     /// (its counter value spent, the frame not sent); included in `periods`.
     pub caught_up: u64,
-    /// Real-time periods skipped, neither integrated nor counted: those of a stall beyond what
-    /// the E2E counter can say was lost (`max_delta_counter − 1` periods). (The CiA 402 rig
-    /// brings its model up to each event's time in steps, not periods, and leaves this and
-    /// `caught_up` at 0.)
+    /// Real-time periods skipped, neither integrated nor counted: those of a stall beyond
+    /// `catch_up_periods`. (The CiA 402 rig brings its model up to each event's time in steps,
+    /// not periods, and leaves this and `caught_up` at 0.)
     pub skipped: u64,
     /// Times the watchdog fired.
     pub safe_stops: u64,
@@ -182,6 +193,14 @@ impl PlantNode {
         }
         if config.watchdog_periods == 0 {
             return Err(PlantError::InvalidParameter { name: "watchdog_periods", value: 0.0, rule: "must be >= 1" });
+        }
+        if config.catch_up_periods > 14 {
+            return Err(PlantError::InvalidParameter {
+                name: "catch_up_periods",
+                value: f64::from(config.catch_up_periods),
+                rule:
+                    "must be 0..=14: the periods caught up are frames lost to the E2E counter, which jumps 15 at most",
+            });
         }
         config.ids.validate().map_err(|e| PlantError::Config(e.to_string()))?;
         config.e2e.validate().map_err(|e| PlantError::Config(e.to_string()))?;
@@ -447,14 +466,14 @@ impl Node for PlantNode {
             if now_us >= self.next_period_us {
                 // The periods from next_period_us to now: all but the last are late. The plant
                 // kept moving while the host stalled, so they are integrated (each with the
-                // watchdog as it stood at its own start) and their measurements lost, as many as
-                // the counter can say; the last one goes out.
+                // watchdog as it stood at its own start) and their measurements lost, up to
+                // catch_up_periods; the last one goes out.
                 let late = (now_us - self.next_period_us) / self.period_us;
                 if late > 0 {
                     self.stats.overruns += 1;
                     self.status.raise(fault::OVERRUN);
                 }
-                let can_lose = u64::from(self.config.e2e.max_delta_counter.saturating_sub(1));
+                let can_lose = u64::from(self.config.catch_up_periods);
                 let skipped = late.saturating_sub(can_lose);
                 self.stats.skipped += skipped;
                 self.next_period_us += skipped * self.period_us;
@@ -536,15 +555,14 @@ mod tests {
         n.on_timer(101_000 + 5_500, &mut out); // 5.5 periods late
         assert_eq!(n.stats().overruns, 1);
         assert_eq!(sensors_in(&out), 1, "one measurement after the catch-up");
-        // the default max_delta_counter of 3 says two lost frames: two of the five late periods
-        // are integrated, three skipped
+        // catch_up_periods = 1 by default: one of the five late periods integrated, four skipped
         let s = n.stats();
-        assert_eq!((s.periods, s.caught_up, s.skipped), (103, 2, 3));
-        assert!((n.plant().time_s() - 0.103).abs() < 1e-9, "{}", n.plant().time_s());
+        assert_eq!((s.periods, s.caught_up, s.skipped), (102, 1, 4));
+        assert!((n.plant().time_s() - 0.102).abs() < 1e-9, "{}", n.plant().time_s());
         // on time again: one period, no overrun
         out.clear();
         n.on_timer(107_000, &mut out);
-        assert_eq!((n.stats().periods, n.stats().overruns, sensors_in(&out)), (104, 1, 1));
+        assert_eq!((n.stats().periods, n.stats().overruns, sensors_in(&out)), (103, 1, 1));
     }
 
     /// A stalled host: the plant keeps moving under the command it holds, as the pump did, and the
@@ -552,9 +570,16 @@ mod tests {
     /// say the rest is skipped and counted.
     #[test]
     fn a_stall_is_integrated_as_lost_frames_up_to_what_the_counter_can_say() {
+        // two periods caught up at most, and sensor noise: a lost frame's measurement is taken
+        let config = PlantNodeConfig {
+            catch_up_periods: 2,
+            sensors: SensorConfig { noise_x_m: 2e-6, noise_p_pa: 2e3, seed: 3, ..SensorConfig::default() },
+            ..PlantNodeConfig::default()
+        };
         // 50 periods with a command each, then the timer `late` periods late; the frames sent
         let run = |late: u64| {
-            let mut n = node(false);
+            let mut n =
+                PlantNode::new(Plant::new(Model::new(PlantParams::default()).unwrap()), config.clone()).unwrap();
             let mut tx = E2eSender::new(CanIds::default());
             let mut out = Vec::new();
             n.on_timer(0, &mut out);
@@ -576,7 +601,8 @@ mod tests {
             smooth.on_timer(k * 1000, &mut on_time);
         }
         // two periods late: 51 and 52 integrated and lost, 53 sent, the same frame to the byte
-        // (the same plant state, counter value and sensor noise)
+        // (the same plant state, counter value and sensor noise, whose generator ran on through
+        // the lost measurements)
         let (late, before, after) = run(2);
         assert_eq!(late.plant().state(), smooth.plant().state(), "the catch-up is the periods as they would have run");
         assert_eq!(sensors(&after), sensors(&on_time)[1..], "one frame: period 53's");
