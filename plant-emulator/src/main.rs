@@ -54,8 +54,9 @@ struct RunArgs {
     /// Advance one control period per valid command, as fast as the loop goes.
     #[arg(long)]
     lockstep: bool,
-    /// Node settings (TOML: rate_hz, watchdog_periods, lockstep_timeout_s, ramp_time_s,
-    /// status_period_s, [sensors], [ids]).
+    /// Node settings (TOML: rate_hz, lockstep, watchdog_periods, catch_up_periods,
+    /// lockstep_timeout_s, ramp_time_s, status_period_s, [sensors], [safety], [e2e], [ids];
+    /// config/plant-node.toml lists every key at its default).
     #[arg(long, value_name = "NODE.toml")]
     node_config: Option<PathBuf>,
 }

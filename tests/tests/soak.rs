@@ -25,7 +25,14 @@ fn a_short_soak_reports_periods_sequence_errors_trips_and_memory() {
     let sent = n("periods") - n("plant_caught_up");
     assert_eq!(n("missed_periods"), (n("periods_expected") - sent).max(0.0));
     assert!(n("steps") > 0.0 && n("steps") <= sent + 1.0, "one step a measurement at most (and the first)");
-    for k in ["controller_timeouts", "controller_trips", "plant_overruns", "reaction_p50_us", "reaction_p99_us"] {
+    for k in [
+        "controller_timeouts",
+        "controller_trips",
+        "plant_overruns",
+        "plant_skipped",
+        "reaction_p50_us",
+        "reaction_p99_us",
+    ] {
         n(k);
     }
     assert!(n("rss_after_warmup_kib") > 0.0 && n("rss_end_kib") > 0.0 && n("rss_max_kib") >= n("rss_end_kib"));

@@ -3,7 +3,8 @@
 //! integrated and their `Sensors` frames lost as the E2E counter says (`catch_up_periods = 2`,
 //! with the controller's watchdog at 100 periods as in the demo), so the controller's control
 //! time (the sum of the intervals it measured) stays the plant's simulated time and the loop
-//! tracks as on a host that does not stall.
+//! tracks as on a host that does not stall; with fewer caught up the rest are skipped and the
+//! plant's time falls behind by them.
 #![allow(clippy::unwrap_used)]
 
 use ehps_algorithms::node::{ControllerNode, ControllerNodeConfig};
@@ -14,11 +15,23 @@ use ehps_plant_model::{Model, Plant, PlantParams, SensorConfig};
 use ehps_protocol::{AlgorithmId, CanFrame, Node, NodeEvent};
 use rand::{Rng, SeedableRng};
 
-/// Where the run ended: (control time, plant time, largest |e| after 2 s, periods caught up).
-fn run_with_a_stalling_plant(late_one_in: u32) -> (f64, f64, f64, u64) {
+/// Where a run ended.
+#[derive(Debug)]
+struct Outcome {
+    /// The controller's control time: the sum of its steps' intervals, s.
+    control_s: f64,
+    /// The plant's simulated time, s.
+    plant_s: f64,
+    /// Largest |e| after 2 s, m.
+    max_error_m: f64,
+    caught_up: u64,
+    skipped: u64,
+}
+
+fn run_with_a_stalling_plant(late_one_in: u32, catch_up_periods: u32) -> Outcome {
     let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
     let plant_config =
-        PlantNodeConfig { catch_up_periods: 2, sensors: SensorConfig::default(), ..PlantNodeConfig::default() };
+        PlantNodeConfig { catch_up_periods, sensors: SensorConfig::default(), ..PlantNodeConfig::default() };
     let mut plant = PlantNode::new(plant, plant_config).unwrap();
     // the watchdog of the demo: a stall here is up to 3.5 periods without a frame
     let config = ControllerNodeConfig { duration_s: Some(6.0), arm: true, watchdog_periods: 100, ..Default::default() };
@@ -73,29 +86,42 @@ fn run_with_a_stalling_plant(late_one_in: u32) -> (f64, f64, f64, u64) {
         now_us += 10;
     }
     let (s, c) = (plant.stats(), ctrl.stats());
-    assert_eq!((c.timeouts, c.trips, s.safe_stops, s.skipped), (0, 0, 0, 0), "{c:?} {s:?}");
-    // the plant integrated each period once and sent (or lost) one frame for it; its time is a
-    // period ahead of the last frame the controller took (a period is integrated at its start)
-    (control_time_s, plant.plant().time_s(), max_error_m, s.caught_up)
+    assert_eq!((c.timeouts, c.trips, s.safe_stops), (0, 0, 0), "{c:?} {s:?}");
+    let plant_s = plant.plant().time_s();
+    Outcome { control_s: control_time_s, plant_s, max_error_m, caught_up: s.caught_up, skipped: s.skipped }
 }
 
 #[test]
 fn a_stalling_plant_emulator_loses_frames_and_keeps_the_controllers_time() {
-    let (calm_control_s, calm_plant_s, calm_error_m, calm_caught_up) = run_with_a_stalling_plant(u32::MAX);
-    assert_eq!(calm_caught_up, 0);
-    let (control_s, plant_s, error_m, caught_up) = run_with_a_stalling_plant(5);
-    eprintln!(
-        "calm: control {calm_control_s:.4} s, plant {calm_plant_s:.4} s, max|e| {:.3} mm; \
-         late 1 in 5: control {control_s:.4} s, plant {plant_s:.4} s, max|e| {:.3} mm, {caught_up} periods caught up",
-        calm_error_m * 1e3,
-        error_m * 1e3
-    );
-    // about 1200 of the 6000 periods were late: had they been skipped (the plant's time standing
-    // still) or sent without their counter values spent (the controller counting one period for
-    // two or three), one clock would be a second behind the other
-    // (9 ms apart here, the calm run 8 ms the other way: the periods before arming)
-    assert!(caught_up > 1000, "{caught_up}");
-    assert!((control_s - plant_s).abs() < 0.05, "control time {control_s} s, plant time {plant_s} s");
-    // the offline 1 kHz bound of the nominal case, as without stalls
-    assert!(error_m < 0.5e-3 && calm_error_m < 0.5e-3, "max |e| after 2 s {error_m} m (calm {calm_error_m} m)");
+    let calm = run_with_a_stalling_plant(u32::MAX, 2);
+    let caught_up = run_with_a_stalling_plant(5, 2);
+    let default = run_with_a_stalling_plant(5, 1);
+    let skipping = run_with_a_stalling_plant(5, 0);
+    for (name, o) in [("calm", &calm), ("2 caught up", &caught_up), ("1 (default)", &default), ("0", &skipping)] {
+        eprintln!(
+            "{name}: control {:.4} s, plant {:.4} s, max|e| after 2 s {:.3} mm, {} caught up, {} skipped",
+            o.control_s,
+            o.plant_s,
+            o.max_error_m * 1e3,
+            o.caught_up,
+            o.skipped
+        );
+    }
+    assert_eq!((calm.caught_up, calm.skipped), (0, 0));
+    // about 1200 of the 6000 periods were late (by 1 or 2 periods): caught up, the plant's time is
+    // the controller's (9 ms apart, the calm run 8 ms the other way: the periods before arming);
+    // had they been sent without their counter values spent, the controller would have counted
+    // one period for two or three, and its time would be a second behind
+    assert!(caught_up.caught_up > 1000 && caught_up.skipped == 0, "{caught_up:?}");
+    assert!((caught_up.control_s - caught_up.plant_s).abs() < 0.05, "{caught_up:?}");
+    // the default catches up one of each overrun's and skips the rest: behind by those
+    assert!(default.caught_up > 900 && default.skipped > 100, "{default:?}");
+    let behind_s = default.control_s - default.plant_s;
+    assert!((default.skipped as f64 * 1e-3 - behind_s).abs() < 0.05, "{default:?}");
+    // none caught up, as before 2026-12-21: the plant's time stands still in every late period
+    assert!(skipping.caught_up == 0 && skipping.control_s - skipping.plant_s > 1.0, "{skipping:?}");
+    // the offline 1 kHz bound of the nominal case, as without stalls, where the clocks agree
+    for o in [&calm, &caught_up, &default] {
+        assert!(o.max_error_m < 0.5e-3, "{o:?}");
+    }
 }

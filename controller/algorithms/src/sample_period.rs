@@ -13,15 +13,19 @@
 //! configured one is found within tens of frames (a running mean of the first 64 gaps, then an
 //! exponential one over 64), and lost frames count through the E2E counter. What it does not do:
 //! see a sender that stops sampling without losing a counter value (the plant emulator spends
-//! the counter values of the periods it catches up on after a stall, `catch_up_periods` of them;
+//! the counter values of the periods it catches up on after a stall, up to `catch_up_periods`;
 //! beyond those it skips periods, and its own time then stands still too), or a period beyond 4×
-//! or below ¼ of the configured one (each gap is clamped there and then counts once, whatever
-//! the frames it covers, so one long stall moves the estimate by a few per cent at most).
+//! or below ¼ of the configured one (each gap is clamped there). A gap of more than twice the
+//! period a frame counts once, whatever the frames it covers, so one long stall moves the
+//! estimate by 5 % at most.
 
 /// How many gaps the estimate averages over once it has seen that many.
 const WINDOW: f64 = 64.0;
 /// Each gap is clamped to this factor of the configured period, either way.
 const CLAMP: f64 = 4.0;
+/// A gap of more than this factor of the configured period a frame is a stall: it counts once in
+/// the estimate, not once per frame it covers.
+const STALL: f64 = 2.0;
 
 /// The estimate of the sender's sampling period.
 #[derive(Debug, Clone)]
@@ -40,21 +44,22 @@ impl SamplePeriod {
 
     /// The interval a frame covers that arrived `gap_us` after the last one used, with
     /// `lost_frames` missing in between by its counter; the gap also updates the estimate, as
-    /// one gap per frame it covers (once, if it had to be clamped).
+    /// one gap per frame it covers (once, if it is a stall's: more than twice the period a frame).
     ///
     /// Why per frame: a sender that stalls sends the frame that ends the stall late, after the
     /// lost ones (a plant emulator catching up on its periods), and the next on time, soon after.
     /// A stall of 1.8 periods reads as a gap of 2.8 periods over two frames, then one of 0.2: 1.4
     /// and 0.25 a frame (clamped), whose plain mean, 0.83, would take 17 % off the estimate, where
-    /// three frames in three periods are 1.02. Why once when clamped: such a gap is a stall, not
-    /// the sender's sampling, and counted for each frame it would move the estimate that many
-    /// times as far (14 % for a 50 ms stall with two frames lost, where once is 4.7 %).
+    /// three frames in three periods are 1.02. Why once for a stall: it is not the sender's
+    /// sampling, and counted for each frame it would move the estimate that many times as far
+    /// (14 % for a 12–50 ms stall with two frames lost, where once is 4.7 %); counted per frame
+    /// up to twice the period, three frames move it 4.6 % at most.
     pub fn interval_us(&mut self, gap_us: u64, lost_frames: u8) -> u64 {
         let frames = 1.0 + f64::from(lost_frames);
         let (lo, hi) = (self.configured_us / CLAMP, self.configured_us * CLAMP);
         let raw = gap_us as f64 / frames;
         let per_frame = raw.clamp(lo, hi);
-        let weight = if (lo..=hi).contains(&raw) { lost_frames } else { 0 };
+        let weight = if raw <= self.configured_us * STALL { lost_frames } else { 0 };
         for _ in 0..=weight {
             self.gaps = (self.gaps + 1.0).min(WINDOW);
             self.estimate_us += (per_frame - self.estimate_us) / self.gaps;
@@ -104,9 +109,16 @@ mod tests {
         // 5000 periods of 1 ms in 1000 cycles; the clamp at a quarter period reads 0.2 ms as 0.25
         assert!((4_950_000..=5_070_000).contains(&covered), "{covered} µs for 5 s");
         assert!((990..=1020).contains(&p.covered_us(0)), "{}", p.covered_us(0));
-        let before = p.covered_us(0);
-        p.interval_us(50_000, 2);
-        assert!(p.covered_us(0) - before < 60, "{before} -> {} µs", p.covered_us(0));
+        // stalls with two frames lost: beyond the clamp, within it, and at twice the period
+        for gap_us in [50_000, 11_900, 6_000] {
+            let before = p.covered_us(0);
+            p.interval_us(gap_us, 2);
+            let moved = p.covered_us(0) - before;
+            assert!(moved <= 50, "{gap_us} µs: {before} -> {} µs", p.covered_us(0));
+            for _ in 0..200 {
+                p.interval_us(1000, 0);
+            }
+        }
     }
 
     #[test]

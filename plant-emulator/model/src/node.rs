@@ -3,18 +3,19 @@
 //! controller and reports in `Status`.
 //!
 //! Two modes. **Real time**: the runner's timer fires once per period; the node integrates one
-//! period with the command it holds and sends `Sensors`. A timer late by more than a period counts
-//! one overrun, and up to `catch_up_periods` (1) of the periods it missed are integrated then,
+//! period with the command it holds and sends `Sensors`. A timer a period or more late counts one
+//! overrun, and up to `catch_up_periods` (1) of the periods it missed are integrated then,
 //! each measured and its frame lost (its E2E counter value spent, the frame not sent), before the
 //! current one is integrated and sent: to the controller the host's stall is frames lost on the
 //! bus, which its counter says, so its interval is the time the plant moved. The periods of a
-//! longer stall beyond those are skipped, neither integrated nor counted, and the plant's time
-//! falls behind the clock by them. Why a limit, and 1: the counter jump the controller sees is
-//! the periods caught up plus any frame the bus lost beside them, and a jump beyond its
-//! `[e2e] max_delta_counter` (3) is a wrong sequence whose following frames are refused until the
-//! counter comes round; one period caught up leaves one bus loss of margin, and keeps the gap
-//! between frames (two periods and the lateness) within the controller's default three-period
-//! watchdog. **Lock-step**: each valid command advances exactly
+//! longer stall beyond those are skipped, neither integrated nor given a counter value (counted
+//! in [`PlantStats::skipped`]), and the plant's time falls behind the clock by them. Why a limit,
+//! and 1: the counter jump the controller sees is the periods caught up plus any frame the bus
+//! lost beside them, and a jump beyond its `[e2e] max_delta_counter` (3) is a wrong sequence
+//! whose following frames are refused until the counter comes round; one period caught up leaves
+//! one bus loss of margin. More pays off only with a controller watchdog longer than its default
+//! three periods: a stall long enough for a second period to be caught up leaves the controller
+//! without a frame for three periods, and trips it anyway. **Lock-step**: each valid command advances exactly
 //! one period, as fast as the loop goes, deterministically; `Sync` carries the period number.
 //!
 //! Watchdog: after the first valid command, `watchdog_periods` periods (real time, judged at
@@ -114,13 +115,14 @@ pub struct PlantStats {
     pub frames: [u64; FrameClass::COUNT],
     /// Valid commands applied.
     pub commands: u64,
-    /// Real-time timers late by more than a period (the native node catches up on some of the
-    /// periods missed; the CiA 402 rig counts a catch-up of more than 0.1 s).
+    /// Real-time timers a period or more late (the native node catches up on some of the
+    /// periods missed; the CiA 402 rig counts every late timer, and a catch-up of more than
+    /// 0.1 s).
     pub overruns: u64,
     /// Real-time periods integrated late, in an overrun's catch-up, their `Sensors` frame lost
     /// (its counter value spent, the frame not sent); included in `periods`.
     pub caught_up: u64,
-    /// Real-time periods skipped, neither integrated nor counted: those of a stall beyond
+    /// Real-time periods skipped, neither integrated nor given a counter value: those of a stall beyond
     /// `catch_up_periods`. (The CiA 402 rig brings its model up to each event's time in steps,
     /// not periods, and leaves this and `caught_up` at 0.)
     pub skipped: u64,
@@ -576,8 +578,9 @@ mod tests {
             sensors: SensorConfig { noise_x_m: 2e-6, noise_p_pa: 2e3, seed: 3, ..SensorConfig::default() },
             ..PlantNodeConfig::default()
         };
-        // 50 periods with a command each, then the timer `late` periods late; the frames sent
-        let run = |late: u64| {
+        // 50 periods with a command each (the last at 49.5 ms), then the timer `late_us` after
+        // period 51's start; the frames sent before it and by it
+        let run = |late_us: u64| {
             let mut n =
                 PlantNode::new(Plant::new(Model::new(PlantParams::default()).unwrap()), config.clone()).unwrap();
             let mut tx = E2eSender::new(CanIds::default());
@@ -588,7 +591,7 @@ mod tests {
                 n.on_timer(k * 1000, &mut out);
             }
             let mut after = Vec::new();
-            n.on_timer(51_000 + late * 1000, &mut after);
+            n.on_timer(51_000 + late_us, &mut after);
             (n, out, after)
         };
         let sensors = |frames: &[CanFrame]| -> Vec<CanFrame> {
@@ -603,25 +606,41 @@ mod tests {
         // two periods late: 51 and 52 integrated and lost, 53 sent, the same frame to the byte
         // (the same plant state, counter value and sensor noise, whose generator ran on through
         // the lost measurements)
-        let (late, before, after) = run(2);
+        let (late, before, after) = run(2000);
         assert_eq!(late.plant().state(), smooth.plant().state(), "the catch-up is the periods as they would have run");
         assert_eq!(sensors(&after), sensors(&on_time)[1..], "one frame: period 53's");
         assert_eq!((late.stats().caught_up, late.stats().skipped), (2, 0));
-        assert_eq!(late.state(), smooth.state(), "the watchdog at each period's own time (3.5 ms silent at 53)");
+        assert_eq!(late.state(), smooth.state(), "both in the safe stop: 3.5 ms silent at period 53's start");
         let mut rx = E2eReceiver::new(CanIds::default());
         for f in sensors(&before) {
             rx.check(&f).unwrap();
         }
         assert_eq!(rx.check(&sensors(&after)[0]).unwrap().lost_frames, 2, "the receiver counts the stall's periods");
-        // 200 periods late: two caught up (with the safe stop's ramp, no command for 200 ms),
-        // 198 skipped
-        let (long, _, after) = run(200);
+        // the watchdog judges each period at its own start: a timer at 52.9 ms runs periods 51
+        // (caught up) and 52, begun 1.5 and 2.5 ms after the last command, under the 3 ms
+        // watchdog, where the time of the call is 3.4 ms after it
+        let (edge, _, _) = run(1900);
+        assert_eq!((edge.stats().caught_up, edge.state()), (1, NodeState::Running));
+        // 200 periods late: 198 skipped, two caught up and the last, all three 199.5 ms and more
+        // after the last command, so ramping: 2π rad/s a period (full speed over 50 ms)
+        let (long, _, after) = run(200_000);
         let s = long.stats();
         assert_eq!((s.periods, s.caught_up, s.skipped, s.overruns), (53, 2, 198, 1));
         assert_eq!(sensors(&after).len(), 1);
         assert_eq!(long.state(), NodeState::SafeStop);
-        assert!(long.speed_rad_s() < 100.0, "ramping down: {}", long.speed_rad_s());
+        assert!((long.speed_rad_s() - (100.0 - 6.0 * std::f64::consts::PI)).abs() < 1e-9, "{}", long.speed_rad_s());
         assert!((long.plant().time_s() - 0.053).abs() < 1e-9, "{}", long.plant().time_s());
+    }
+
+    #[test]
+    fn catch_up_periods_beyond_what_the_counter_can_say_are_refused() {
+        let with = |catch_up_periods| {
+            let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+            PlantNode::new(plant, PlantNodeConfig { catch_up_periods, ..PlantNodeConfig::default() })
+        };
+        assert!(with(14).is_ok());
+        let e = with(15).unwrap_err().to_string();
+        assert!(e.contains("catch_up_periods") && e.contains("0..=14"), "{e}");
     }
 
     #[test]
