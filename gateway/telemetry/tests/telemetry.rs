@@ -346,10 +346,11 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
     let sent = plant.periods - plant.caught_up;
     let used = ctrl.frames[FrameClass::Ok.index()] + ctrl.frames[FrameClass::LostFrames.index()];
     assert!(used + 2 >= sent && ctrl.steps + 12 >= used, "{ctrl:?} {plant:?}");
-    // 3 s of control time (the sender's measured period): at most 3000 steps, fewer by the periods
-    // this machine's stalls made the plant catch up on (2685 seen with the other tests running
-    // beside it, when they were skipped)
-    assert!((2000..=3000).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
+    // 3 s of control time (the sender's measured period, to the µs): about 3000 steps, fewer by
+    // the periods this machine's stalls made the plant catch up on (2685 seen with the other
+    // tests running beside it, when they were skipped), and up to 3003 when the measured period
+    // rounds to 999 µs (3001 seen in 2 of 12 runs in a row, with no frame lost)
+    assert!((2000..=3003).contains(&ctrl.steps), "{ctrl:?} {plant:?}");
     assert_eq!((ctrl.timeouts, ctrl.trips), (0, 0), "no Sensors frame was late by 100 periods");
     assert_eq!(plant.safe_stops, 0, "no command was late by 100 periods");
 }
