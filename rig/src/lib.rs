@@ -69,7 +69,7 @@ pub struct DemoSummary {
     pub queue_drops: u64,
     /// Times the controller's watchdog fired.
     pub controller_timeouts: u64,
-    /// Times the plant's timer was late by more than a period.
+    /// Times the plant's timer was a period or more late.
     pub plant_overruns: u64,
     /// Periods the plant integrated late in those overruns' catch-ups (no `Sensors` frame of
     /// their own).

@@ -44,7 +44,7 @@ pub struct SoakReport {
     pub periods_expected: u64,
     /// Periods it integrated.
     pub periods: u64,
-    /// Times the plant's timer was late by more than a period (each integrates the periods it
+    /// Times the plant's timer was a period or more late (each integrates the periods it
     /// missed, up to a limit, and sends one `Sensors` frame after them).
     pub plant_overruns: u64,
     /// Periods the plant integrated late, in an overrun's catch-up, with no `Sensors` frame of
@@ -185,7 +185,7 @@ pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakRep
         plant_overruns: plant.stats().overruns,
         plant_caught_up: plant.stats().caught_up,
         plant_skipped: plant.stats().skipped,
-        missed_periods: periods_expected.saturating_sub(plant.stats().periods - plant.stats().caught_up),
+        missed_periods: periods_expected.saturating_sub(plant.stats().periods_sent()),
         steps: controller.stats().steps,
         sensors_by_class: FrameClass::ALL.iter().map(|c| (c.name(), frames[c.index()])).collect(),
         controller_timeouts: controller.stats().timeouts,

@@ -343,7 +343,7 @@ async fn restarting_the_gateway_or_a_stalled_subscriber_leaves_the_loop_undistur
     // undisturbed: every Sensors frame the plant sent (one a period, but one for all the periods
     // of a late timer's catch-up, whose lost frames its counter says) reached the controller and
     // was used, and every one after arming (ten frames) was a step
-    let sent = plant.periods - plant.caught_up;
+    let sent = plant.periods_sent();
     let used = ctrl.frames[FrameClass::Ok.index()] + ctrl.frames[FrameClass::LostFrames.index()];
     assert!(used + 2 >= sent && ctrl.steps + 12 >= used, "{ctrl:?} {plant:?}");
     // 3 s of control time (the sender's measured period, to the µs): about 3000 steps, fewer by

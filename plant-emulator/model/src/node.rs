@@ -32,6 +32,7 @@
 //! Events ([`Node::poll_event`]): every period integrated ([`PlantPeriod`]), every state change,
 //! bus trouble and every invalid `PumpCommand` frame by class.
 
+use ehps_protocol::e2e::COUNTER_MAX;
 use ehps_protocol::spec::fault;
 use ehps_protocol::{
     CanFrame, CanIds, E2eConfig, E2eReceiver, E2eSender, EventQueue, FrameClass, Message, MessageKind, Node, NodeEvent,
@@ -130,6 +131,14 @@ pub struct PlantStats {
     pub safe_stops: u64,
 }
 
+impl PlantStats {
+    /// Periods whose `Sensors` frame went out: those integrated, less those caught up (their
+    /// frames lost).
+    pub fn periods_sent(&self) -> u64 {
+        self.periods - self.caught_up
+    }
+}
+
 /// One period as the plant integrated it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PlantPeriod {
@@ -140,6 +149,10 @@ pub struct PlantPeriod {
     /// The pump speed applied over the period, rad/s.
     pub speed_rad_s: f64,
 }
+
+/// Most `catch_up_periods`: the frames lost and the one sent make a counter jump of at most
+/// [`COUNTER_MAX`], the most a receiver can take as lost frames.
+const MAX_CATCH_UP_PERIODS: u32 = COUNTER_MAX as u32 - 1;
 
 /// Events held for the runner; a few per call at most (a lock-step catch-up integrates
 /// `lockstep_timeout_s × rate_hz` periods in one call, and the oldest are dropped then).
@@ -196,7 +209,7 @@ impl PlantNode {
         if config.watchdog_periods == 0 {
             return Err(PlantError::InvalidParameter { name: "watchdog_periods", value: 0.0, rule: "must be >= 1" });
         }
-        if config.catch_up_periods > 14 {
+        if config.catch_up_periods > MAX_CATCH_UP_PERIODS {
             return Err(PlantError::InvalidParameter {
                 name: "catch_up_periods",
                 value: f64::from(config.catch_up_periods),
