@@ -1,5 +1,6 @@
-//! How much the seed (eq. 34's perturbations, sensor noise) moves the study's figures: the paper's
+//! How much the scenario seed (eq. 34's perturbations) moves the study's figures: the paper's
 //! scenario at 10 kHz and at 1 kHz with quantised sensors, seeds 1..=8, best..worst per algorithm.
+//! The sensors have no noise here (the noise would have its own seed, `[sensors] seed`).
 //!
 //!     cargo run --release -p ehps-control --example seed_sweep [-- [GAINS.toml] [PLANT.toml]]
 

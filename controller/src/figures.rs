@@ -13,7 +13,8 @@ pub struct TrackingPoint {
     pub t_s: f64,
     /// Reference position x_d, m.
     pub x_ref_m: f64,
-    /// Measured position x, m.
+    /// Position x, m, as the caller chooses: the true plant position in the study (`controller
+    /// simulate`), the measured one in the demo (`gateway demo`).
     pub x_m: f64,
 }
 

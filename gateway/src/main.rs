@@ -43,8 +43,8 @@ pub struct TelemetryArgs {
     /// bus are never decimated.
     #[arg(long, value_name = "HZ")]
     pub rate: Option<f64>,
-    /// Seconds of each key kept for late joiners (`get ehps/<rig>/history/<key>`); status and
-    /// statistics keys keep their latest sample.
+    /// Seconds of each key kept for late joiners (`get ehps/<rig>/history/<key>/**`; without `/**`
+    /// only the latest sample); `status/*`, `bus` and `drive` keep only their latest sample.
     #[arg(long, value_name = "S", default_value_t = 10.0)]
     pub history_s: f64,
     /// Bitrate assumed for the bus load, bit/s.

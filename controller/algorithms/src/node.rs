@@ -8,10 +8,11 @@
 //! `ControllerDiag*` frames at a lower rate. `RigCommand` arms, disarms and resets; the plant's
 //! `Status` counts (a fault trips, a safe stop holds).
 //!
-//! Time: `dt` of each step is the measured interval between the frames used (in lock-step, the
-//! period times one plus the frames lost), and control time, which drives the reference and
-//! `duration_s`, is the sum of those intervals since arming: a lost frame neither shifts the
-//! reference nor scales the integrators. Lock-step is only what the configuration says
+//! Time: `dt` of each step is the sender's sampling period as measured over the frames used
+//! ([`SamplePeriod`]), in lock-step the configured period, times one plus the frames lost and
+//! those the supervisor discarded since the last used one; control time, which drives the
+//! reference and `duration_s`, is the sum of those intervals since arming: a lost frame neither
+//! shifts the reference nor scales the integrators. Lock-step is only what the configuration says
 //! (`lockstep`, `--lockstep`), never inferred from a frame: the `Sync` identifier is CANopen's
 //! SYNC on a real bus. Watchdog: no valid `Sensors` for `watchdog_periods` periods
 //! (`lockstep_timeout_s` of wall time in lock-step) trips when armed (`sensors_timeout`, latched).
@@ -50,7 +51,8 @@ pub struct ControllerNodeConfig {
     /// Periods without valid `Sensors` before the watchdog trips.
     pub watchdog_periods: u32,
     /// Lock-step: the plant advances one period per command, so periods have no wall-clock length
-    /// and `dt` is the period (never inferred from `Sync` frames).
+    /// and `dt` is the configured period times one plus the frames lost and discarded (never
+    /// inferred from `Sync` frames).
     pub lockstep: bool,
     /// In lock-step the watchdog waits this long instead, s (wall time).
     pub lockstep_timeout_s: f64,

@@ -135,10 +135,11 @@ pub struct ObserverEstimate {
 ///
 /// Why: one correction of a held innovation over a period is a step of ω·dt, and the held
 /// scheme's error dynamics leave the unit circle near ω·dt = 0.7 (a lost frame doubles the
-/// period to 1.0 at the quiet ω; 15 lost, the E2E counter's most, make it 8). At 0.55 their
-/// spectral radius is 0.46–0.68 for any number of sub-steps (the linear part, friction aside:
-/// computed for 1 to 1000 sub-steps), so slowing the observer to that edge for a long period
-/// keeps it stable whatever dt is, and the poles move continuously with dt, so a period measured a little long moves the estimate a little. The first guard, which
+/// period to 1.0 at the quiet ω; 14 lost, the most the E2E counter can show, a jump of 15, make
+/// it 7.5). At 0.55 their spectral radius is 0.46–0.68 for any number of sub-steps (the linear
+/// part, friction aside: computed for 1 to 1000 sub-steps), so slowing the observer to that edge
+/// for a long period keeps it stable whatever dt is, and the poles move continuously with dt, so
+/// a period measured a little long moves the estimate a little. The first guard, which
 /// took the innovation again at each sub-step past the edge, was a second observer whose
 /// estimates settle half a period's motion apart from the held one's: a period that hovered at
 /// the edge switched between them every frame and stepped d̂ by hundreds of newtons.

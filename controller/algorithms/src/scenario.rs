@@ -209,7 +209,8 @@ pub struct Scenario {
     pub duration_s: f64,
     /// Controller rate, Hz (10 000 divided by a whole number: the plant steps at 0.1 ms).
     pub rate_hz: f64,
-    /// Seed of every random draw (sensor noise, eq. 34's perturbations).
+    /// Seed of the controllers' random draws (eq. 34's perturbations). The sensor noise has its own,
+    /// [`SensorConfig::seed`] (`[sensors] seed`).
     pub seed: u64,
     /// Reference trajectory.
     pub reference: ReferenceSpec,

@@ -1,12 +1,12 @@
 //! A reference shaper: turns a reference the cylinder cannot follow (a position step, a start
 //! at speed from rest) into one it can, and passes a feasible reference through unchanged. Not in
-//! the paper; see the README's "Control that holds off the nominal case".
+//! the paper; see the README's "Holding off the nominal case (issue 12)".
 //!
 //! Why: the backstepping design takes x_d, ẋ_d and ẍ_d as given and drives e1 = x − x_d through
 //! the sliding surface s = ė1 + λ·e1. A 100 mm step makes e1 = 0.1 m at once: s asks for a speed
 //! of λ·0.1 = 1 m/s, seven times what the pump can deliver, the command saturates for most of the
 //! move, every adaptive term winds up on errors the pump could never have removed, and the piston
-//! overshoots by about 40 mm (`scenarios/robustness.toml`, case `step-100mm`). Motion control
+//! overshoots by about 40 mm (`scenarios/robustness.toml`, case `steps-100mm`). Motion control
 //! answers this with trajectory generation; this is its smallest form.
 //!
 //! The shaped reference is x_r = x_d + ε, where ε, the offset still to be removed, obeys
@@ -20,8 +20,9 @@
 //! acceleration limit still stops in time, so ε reaches 0 without crossing it) and a linear end
 //! (ω) so that it settles without chatter. x_r is continuous: a step of x_d becomes a jump of ε
 //! that the law removes. A reference that is already feasible keeps ε = 0, so x_r = x_d exactly.
-//! The first step starts from the measured position at the reference's speed. What it does not do: know the load or the pressures; v_max and
-//! a_max are settings (the default v_max is 80 % of the nominal pump's flow over A1, 0.138 m/s).
+//! The first step starts from the measured position at the reference's speed. What it does not
+//! do: know the load or the pressures; v_max and a_max are settings (the default v_max, 0.110 m/s,
+//! is 80 % of the nominal pump's flow over A1, 0.138 m/s).
 
 use serde::{Deserialize, Serialize};
 

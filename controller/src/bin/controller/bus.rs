@@ -32,8 +32,8 @@ pub struct RunArgs {
     /// End after this much control time, s (virtual time in lock-step).
     #[arg(long)]
     duration: Option<f64>,
-    /// Node settings (TOML: rate_hz, watchdog_periods, lockstep, arm, status_period_s,
-    /// diag_period_s, [safety], [e2e], [ids]; config/controller-node.toml lists every key).
+    /// Node settings (TOML: rate_hz, watchdog_periods, lockstep, lockstep_timeout_s, arm, status_period_s,
+    /// diag_period_s, duration_s, [safety], [e2e], [ids]; config/controller-node.toml lists every key).
     #[arg(long, value_name = "NODE.toml")]
     node_config: Option<PathBuf>,
     /// Arm at start, once `[safety] arm_after_frames` valid, plausible Sensors frames have come

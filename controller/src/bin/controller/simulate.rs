@@ -38,7 +38,7 @@ pub struct SimulateArgs {
     /// Controller rate in Hz, at least 1 and dividing 10 000 (overrides the scenario).
     #[arg(long)]
     rate: Option<f64>,
-    /// Seed of the random draws (overrides the scenario).
+    /// Seed of the controllers' random draws, eq. 34 (overrides the scenario; not the noise's `[sensors] seed`).
     #[arg(long)]
     seed: Option<u64>,
     /// Output directory (created if missing).
