@@ -22,6 +22,8 @@ pub mod history;
 pub mod schema;
 pub mod telemetry;
 pub mod zconfig;
+pub mod zenoh_words;
 
 pub use error::GatewayError;
 pub use gateway::{run_gateway, sequence_of, GatewayConfig, GatewayCounters};
+pub use zenoh_words::zenoh_words;

@@ -63,7 +63,7 @@ pub enum Fallback {
 }
 
 fn zerr(e: impl std::fmt::Display) -> GatewayError {
-    GatewayError::ZenohConfig(e.to_string())
+    GatewayError::ZenohConfig(crate::zenoh_words(&e.to_string()))
 }
 
 fn secure_default(mode: &str, listen: &[String]) -> String {
@@ -182,6 +182,7 @@ fn answers_tcp(endpoint: &str) -> bool {
 
 /// Turns Zenoh's error on open into one that says what to do.
 pub fn diagnose(at: &Where, error: &str) -> GatewayError {
+    let error = &crate::zenoh_words(error);
     let lower = error.to_lowercase();
     let endpoint = || at.listen.iter().find(|e| error.contains(e.as_str())).or(at.listen.first()).cloned();
     if lower.contains("address already in use") {
@@ -201,7 +202,19 @@ pub fn diagnose(at: &Where, error: &str) -> GatewayError {
             if at.connect.is_empty() { "the configuration's endpoints".to_string() } else { at.connect.join(", ") };
         return GatewayError::Unreachable { endpoints };
     }
-    GatewayError::Zenoh(format!("opening the session: {error}"))
+    // Zenoh's own words seldom name the endpoint (an unparsable port is "invalid port value")
+    let mut endpoints = Vec::new();
+    if !at.listen.is_empty() {
+        endpoints.push(format!("listening on {}", at.listen.join(", ")));
+    }
+    if !at.connect.is_empty() {
+        endpoints.push(format!("connecting to {}", at.connect.join(", ")));
+    }
+    if endpoints.is_empty() {
+        GatewayError::Zenoh(format!("opening the session: {error}"))
+    } else {
+        GatewayError::Zenoh(format!("opening the session ({}): {error}", endpoints.join("; ")))
+    }
 }
 
 /// Opens the session, or says why it could not (see [`diagnose`]). A client whose router does not
@@ -258,6 +271,16 @@ mod tests {
     }
 
     #[test]
+    fn a_bad_endpoint_is_told_in_zenoh_words() {
+        let e = build(&options(&[], &["garbage"], Fallback::Listen)).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "zenoh configuration: connect/endpoints: Endpoints must be of the form \
+             <protocol>/<address>[?<metadata>][#<config>]: garbage (line 1, column 2)"
+        );
+    }
+
+    #[test]
     fn errors_are_told_apart() {
         let at =
             Where { mode: "client".into(), listen: vec![], connect: vec!["tcp/127.0.0.1:1".into()], has_user: false };
@@ -274,5 +297,13 @@ mod tests {
         let at = Where { mode: "peer".into(), listen: vec![DEFAULT_LISTEN.into()], ..Where::default() };
         let e = diagnose(&at, "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address already in use");
         assert!(e.to_string().contains("--connect"), "{e}");
+        assert!(!e.to_string().contains(".rs:"), "{e}");
+        let at = Where { listen: vec!["tcp/127.0.0.1:notaport".into()], ..at };
+        let e =
+            diagnose(&at, "invalid port value at /root/.cargo/registry/src/x/zenoh-link-commons-1.10.2/src/lib.rs:62.");
+        assert_eq!(
+            e.to_string(),
+            "zenoh: opening the session (listening on tcp/127.0.0.1:notaport): invalid port value"
+        );
     }
 }
