@@ -209,7 +209,10 @@ impl DriveConfig {
             ));
         }
         if !(self.velocity_units_per_rad_s.is_finite() && self.velocity_units_per_rad_s > 0.0) {
-            return err(format!("velocity_units_per_rad_s = {} must be finite and > 0", self.velocity_units_per_rad_s));
+            return err(format!(
+                "velocity_units_per_rad_s = {} must be finite and > 0",
+                ehps_protocol::number::Readable(self.velocity_units_per_rad_s)
+            ));
         }
         for (key, s) in [
             ("heartbeat_producer_s", self.heartbeat_producer_s),
@@ -223,7 +226,10 @@ impl DriveConfig {
             // at most an hour, as the node configurations' periods: a deadline is now + this in
             // µs, and 1e14 s saturated to u64::MAX and wrapped, a timeout at once
             if !(s.is_finite() && s > 0.0 && s <= MAX_TIME_S) {
-                return err(format!("{key} = {s} must be a time in (0, {MAX_TIME_S}] s"));
+                return err(format!(
+                    "{key} = {} must be a time in (0, {MAX_TIME_S}] s",
+                    ehps_protocol::number::Readable(s)
+                ));
             }
         }
         // 0x1017 and the time field of 0x1016:01 are UNSIGNED16 milliseconds; 0 would disable them.

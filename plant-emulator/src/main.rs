@@ -143,7 +143,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let started = Instant::now();
     let mut plant = Plant::new(model);
     let mut write_result = Ok(());
-    run_open_loop(&mut plant, &commands, f_ext_n, DEFAULT_STEP_S, |i, t, s| {
+    let run = run_open_loop(&mut plant, &commands, f_ext_n, DEFAULT_STEP_S, |i, t, s| {
         if write_result.is_ok() {
             write_result = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa);
         }
@@ -153,6 +153,8 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     });
     bar.finish_and_clear();
     write_result.and_then(|()| out.flush()).with_context(|| format!("cannot write {}", output.display()))?;
+    // the rows up to the divergence are written: they show how it set in
+    run.map_err(|e| usage(format!("{e}. {} holds the rows before it", output.display())))?;
     let s = plant.state();
     tracing::info!(
         steps = commands.len(),

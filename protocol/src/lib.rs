@@ -32,6 +32,7 @@ mod frame;
 mod ids;
 mod message;
 pub mod node;
+pub mod number;
 mod receiver;
 pub mod signal;
 pub mod spec;

@@ -4,7 +4,7 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControlError {
     /// A gain or limit has a value the algorithm cannot run with.
-    #[error("{what}.{name} = {value}: {rule}")]
+    #[error("{what}.{name} = {}: {rule}", ehps_protocol::number::Readable(*value))]
     InvalidGain {
         /// Which settings (`pid`, `bsmc`, `acpid.acnn`, …).
         what: &'static str,
@@ -25,6 +25,20 @@ pub enum ControlError {
     /// case or section and the key (`case \`load+2kN\`: plant: unknown field \`F_exx\``).
     #[error("sweep: {0}")]
     Sweep(String),
+    /// A simulated run's plant left the finite numbers ([`ehps_plant_model::PlantError::Diverged`]).
+    #[error("{0}")]
+    Plant(ehps_plant_model::PlantError),
+    /// A controller's command was not finite (NaN or ±∞): the run stops before the plant gets it.
+    #[error(
+        "the {algorithm} controller's command is not finite at t = {t_s:.4} s: its gains, or a plant that its \
+         nominal model does not describe, drove it out of range"
+    )]
+    NonFiniteCommand {
+        /// The algorithm's name.
+        algorithm: &'static str,
+        /// Control time of the step, s.
+        t_s: f64,
+    },
 }
 
 /// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and > 0.

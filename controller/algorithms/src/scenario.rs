@@ -256,11 +256,17 @@ impl Scenario {
     /// Checks the scenario against a plant of stroke `stroke_m`.
     pub fn validate(&self, stroke_m: f64) -> Result<(), ControlError> {
         if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
-            return Err(ControlError::Scenario(format!("duration_s = {} must be in (0, 86400]", self.duration_s)));
+            return Err(ControlError::Scenario(format!(
+                "duration_s = {} must be in (0, 86400]",
+                ehps_protocol::number::Readable(self.duration_s)
+            )));
         }
         if let ReferenceSpec::Sine { period_s, .. } = &self.reference {
             if !(period_s.is_finite() && *period_s > 0.0) {
-                return Err(ControlError::Scenario(format!("reference.period_s = {period_s} must be > 0")));
+                return Err(ControlError::Scenario(format!(
+                    "reference.period_s = {} must be > 0",
+                    ehps_protocol::number::Readable(*period_s)
+                )));
             }
         }
         // (a rate below the minimum is `plant_steps_per_period`'s to name)
@@ -294,7 +300,10 @@ impl Scenario {
         }
         if let LoadProfile::Sine { period_s, .. } = &self.load {
             if !(period_s.is_finite() && *period_s > 0.0) {
-                return Err(ControlError::Scenario(format!("load.period_s = {period_s} must be > 0")));
+                return Err(ControlError::Scenario(format!(
+                    "load.period_s = {} must be > 0",
+                    ehps_protocol::number::Readable(*period_s)
+                )));
             }
         }
         let load_ok = match &self.load {

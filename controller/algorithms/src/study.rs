@@ -325,11 +325,18 @@ pub fn run(
         let input = ControlInput { x_m: m.x_m, p1_pa: m.p1_pa, p2_pa: m.p2_pa, reference };
         let output = controller.step(&input, dt);
         let u = output.u_v();
+        if !u.is_finite() {
+            return Err(ControlError::NonFiniteCommand { algorithm: algorithm.name(), t_s: t });
+        }
         let e = reference.x_m - truth.x_m;
         acc.add(t, e, u, dt);
         step_acc.add(t, reference.x_m, truth.x_m);
         on_row(&StudyRow { t_s: t, x_d_m: reference.x_m, x_m: truth.x_m, e_m: e, u_v: u, output });
         plant.advance(t, u);
+        let state = plant.state();
+        if !state.is_finite() {
+            return Err(ControlError::Plant(ehps_plant_model::PlantError::Diverged { t_s: t + dt, state }));
+        }
         if k % report_every == 0 {
             on_progress(k as f64 / steps as f64);
         }
@@ -364,6 +371,23 @@ mod tests {
         let mut m = acc.finish();
         step.finish_into(n as f64 * DT, &mut m);
         m
+    }
+
+    /// A plant whose β_e was typed in the wrong unit diverges within 14 ms: the run says so
+    /// instead of returning NaN figures (which the sweep could only call "non-finite").
+    #[test]
+    fn a_diverging_plant_ends_the_run_with_an_error_that_says_so() {
+        let mut setup = StudySetup::paper();
+        setup.plant.beta_e_pa = 1.0e15;
+        setup.scenario.duration_s = 0.5;
+        match run(AlgorithmId::Pid, &setup, |_| {}, |_| {}) {
+            Err(ControlError::Plant(ehps_plant_model::PlantError::Diverged { t_s, state })) => {
+                assert!(t_s > 0.0 && t_s < 0.5 && !state.is_finite(), "{t_s} {state:?}");
+            }
+            other => panic!("{other:?}"),
+        }
+        setup.plant = PlantParams::default();
+        assert!(run(AlgorithmId::Pid, &setup, |_| {}, |_| {}).is_ok());
     }
 
     #[test]

@@ -97,6 +97,12 @@ impl Plant {
         Self { model, state, t_s: 0.0 }
     }
 
+    /// Back to the model's initial state, the time running on: what is left after an integration
+    /// diverged (a state that is not finite stays so).
+    pub fn restart(&mut self) {
+        self.state = self.model.initial_state();
+    }
+
     /// The model.
     pub fn model(&self) -> &Model {
         &self.model

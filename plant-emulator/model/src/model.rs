@@ -19,6 +19,12 @@ pub struct PlantState {
 }
 
 impl PlantState {
+    /// Every component finite: false once an integration has diverged (NaN or ±∞), which no end
+    /// stop or sensor saturation undoes.
+    pub fn is_finite(&self) -> bool {
+        self.x_m.is_finite() && self.v_m_s.is_finite() && self.p1_pa.is_finite() && self.p2_pa.is_finite()
+    }
+
     /// As the integrator's vector [x, v, p1, p2].
     pub fn to_vector(self) -> Vector4<f64> {
         Vector4::new(self.x_m, self.v_m_s, self.p1_pa, self.p2_pa)

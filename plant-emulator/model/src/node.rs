@@ -129,6 +129,8 @@ pub struct PlantStats {
     pub skipped: u64,
     /// Times the watchdog fired.
     pub safe_stops: u64,
+    /// Times the model's state left the finite numbers and the node faulted and restarted it.
+    pub diverged: u64,
 }
 
 impl PlantStats {
@@ -297,6 +299,7 @@ impl PlantNode {
             self.plant.step(u_v, f_ext, DEFAULT_STEP_S);
         }
         self.stats.periods += 1;
+        self.check_diverged();
         self.check_pressures();
         let period = PlantPeriod { t_s: self.plant.time_s(), state: self.plant.state(), speed_rad_s: self.speed_rad_s };
         self.events.push(NodeEvent::Step(period));
@@ -353,6 +356,22 @@ impl PlantNode {
                 self.status.raise(fault::INVALID_FRAMES);
                 self.events.push(NodeEvent::InvalidFrame(FrameClass::of(&Err(e))));
             }
+        }
+    }
+
+    /// A model that left the finite numbers (parameters stiffer than the 0.1 ms step can follow):
+    /// its measurement cannot be encoded, so the node would fall silent and the controller trip on
+    /// its watchdog without a cause. Instead it faults at once (`encode_failure`, latched until a
+    /// reset) and starts the plant again from its initial state, so that a reset finds one.
+    fn check_diverged(&mut self) {
+        if self.plant.state().is_finite() {
+            return;
+        }
+        self.stats.diverged += 1;
+        self.plant.restart();
+        if self.state() != NodeState::Fault {
+            self.status.set_trip_cause(TripCause::EncodeFailure);
+            self.set_state(NodeState::Fault);
         }
     }
 
@@ -724,6 +743,28 @@ mod tests {
         assert_eq!(n.state(), NodeState::SafeStop);
         n.on_timer(t0 + 150_000, &mut out);
         assert_eq!(n.speed_rad_s(), 0.0);
+    }
+
+    /// β_e in the wrong unit (1e15 for 5.34e8 Pa): RK4 at 0.1 ms diverges within 14 ms.
+    #[test]
+    fn a_diverging_model_faults_the_node_and_starts_again_from_rest() {
+        let plant = Plant::new(Model::new(PlantParams { beta_e_pa: 1.0e15, ..PlantParams::default() }).unwrap());
+        // no over-pressure fault first: the pressures run away before they turn NaN
+        let safety = PlantSafetyConfig { p_max_pa: f64::MAX, ..PlantSafetyConfig::default() };
+        let config = PlantNodeConfig { lockstep: true, safety, ..PlantNodeConfig::default() };
+        let mut n = PlantNode::new(plant, config).unwrap();
+        let mut tx = E2eSender::new(CanIds::default());
+        let mut out = Vec::new();
+        n.on_timer(0, &mut out);
+        for k in 0..100u64 {
+            n.on_frame(10 + k, &command(&mut tx, 100.0), &mut out);
+        }
+        assert_eq!(n.state(), NodeState::Fault);
+        assert!(n.stats().diverged >= 1, "{:?}", n.stats());
+        assert_eq!(n.status.trip_cause(), TripCause::EncodeFailure);
+        assert!(n.plant().state().is_finite(), "{:?}", n.plant().state());
+        let sensors = out.iter().filter(|f| f.id() == u32::from(CanIds::default().sensors)).count();
+        assert!(sensors >= 100, "a Sensors frame every period, also after the fault: {sensors}");
     }
 
     #[test]

@@ -6,6 +6,8 @@ use crate::{Plant, PlantError, PlantState};
 /// Parses the `t,u` CSV (s, V): header `t,u`, one row per step of `h_s`, t = 0, h, 2h, …
 /// Returns the commands. Errors name the line and what is wrong with it.
 pub fn parse_input_csv(text: &str, h_s: f64) -> Result<Vec<f64>, PlantError> {
+    // a spreadsheet's UTF-8 export starts with a byte-order mark, which is not part of the header
+    let text = text.strip_prefix('\u{feff}').unwrap_or(text);
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let bad = |line: usize, reason: String| PlantError::Csv { line: line + 1, reason };
     match lines.next() {
@@ -38,19 +40,25 @@ pub fn parse_input_csv(text: &str, h_s: f64) -> Result<Vec<f64>, PlantError> {
 }
 
 /// Runs the plant over `commands` (one per step, saturated by the plant) with a constant external
-/// load. Calls `on_step(i, t, state)` for the initial state (i = 0) and after every step.
+/// load. Calls `on_step(i, t, state)` for the initial state (i = 0) and after every step; stops
+/// at the first state that is not finite ([`PlantError::Diverged`], not passed to `on_step`).
 pub fn run_open_loop(
     plant: &mut Plant,
     commands: &[f64],
     f_ext_n: f64,
     h_s: f64,
     mut on_step: impl FnMut(usize, f64, &PlantState),
-) {
+) -> Result<(), PlantError> {
     on_step(0, 0.0, &plant.state());
     for (i, &u) in commands.iter().enumerate() {
         let state = plant.step(u, f_ext_n, h_s);
-        on_step(i + 1, (i + 1) as f64 * h_s, &state);
+        let t_s = (i + 1) as f64 * h_s;
+        if !state.is_finite() {
+            return Err(PlantError::Diverged { t_s, state });
+        }
+        on_step(i + 1, t_s, &state);
     }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -61,6 +69,7 @@ mod tests {
     fn parses_and_rejects_with_line_numbers() {
         let u = parse_input_csv("t,u\n0,1.5\n0.0001,-2\n", 1e-4).unwrap();
         assert_eq!(u, vec![1.5, -2.0]);
+        assert_eq!(parse_input_csv("\u{feff}t,u\r\n0,1.5\r\n", 1e-4).unwrap(), vec![1.5], "a BOM and CRLF");
         for (text, line) in [
             ("x,y\n0,1\n", 1),
             ("t,u\n0,1\n0.0002,1\n", 3),
@@ -75,5 +84,22 @@ mod tests {
                 other => panic!("{text:?}: {other:?}"),
             }
         }
+    }
+
+    /// β_e typed in the wrong unit (1e15 for 5.34e8 Pa): the oil column's natural frequency,
+    /// about 2.9·10⁵ rad/s, is past RK4's reach at 0.1 ms (ω·h ≈ 29 against 2.8).
+    #[test]
+    fn a_diverging_plant_stops_the_run_at_its_first_non_finite_state() {
+        use crate::{Model, PlantParams};
+        let model = Model::new(PlantParams { beta_e_pa: 1.0e15, ..PlantParams::default() }).unwrap();
+        let mut plant = Plant::new(model);
+        let mut seen = Vec::new();
+        let e = run_open_loop(&mut plant, &[10.0; 2000], 0.0, 1e-4, |i, _, s| seen.push((i, *s))).unwrap_err();
+        let PlantError::Diverged { t_s, state } = e.clone() else { panic!("{e:?}") };
+        assert!(!state.is_finite() && seen.iter().all(|(_, s)| s.is_finite()), "{e}");
+        assert!((t_s - seen.len() as f64 * 1e-4).abs() < 1e-9 && seen.len() < 2000, "{t_s} {}", seen.len());
+        assert!(e.to_string().contains("beta_e in Pa"), "{e}");
+        let mut nominal = Plant::new(Model::new(PlantParams::default()).unwrap());
+        assert_eq!(run_open_loop(&mut nominal, &[10.0; 2000], 0.0, 1e-4, |_, _, _| {}), Ok(()));
     }
 }

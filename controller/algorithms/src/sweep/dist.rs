@@ -50,7 +50,7 @@ impl Dist {
             if v.is_finite() {
                 Ok(())
             } else {
-                Err(format!("{key}: {name} = {v} must be finite"))
+                Err(format!("{key}: {name} = {} must be finite", ehps_protocol::number::Readable(v)))
             }
         };
         let clip_ok = |clip: &Option<[f64; 2]>| match clip {

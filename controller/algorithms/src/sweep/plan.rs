@@ -161,7 +161,7 @@ impl SweepPlan {
         }
         if let Some(d) = options.duration_s {
             if !(d.is_finite() && d > 0.0) {
-                return Err(sweep_error(format!("--duration {d}: must be > 0")));
+                return Err(sweep_error(format!("--duration {}: must be > 0", ehps_protocol::number::Readable(d))));
             }
         }
         options.controllers.validate()?;
