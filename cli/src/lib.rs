@@ -167,7 +167,27 @@ pub fn check_duration(duration_s: f64, hint: &str) -> anyhow::Result<()> {
 pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).map_err(|e| {
         usage(format!("--out {}: cannot create it: {e} (check the path and its permissions)", dir.display()))
-    })
+    })?;
+    // A folder that exists is not one that takes files (read-only, or /proc): find out now, not
+    // after the work whose results it was to hold.
+    let probe = dir.join(format!(".ehps-write-test-{}", std::process::id()));
+    std::fs::File::create(&probe).map_err(|e| {
+        usage(format!("--out {}: cannot write into it: {e} (check the path and its permissions)", dir.display()))
+    })?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
+
+/// Fails with a usage error when one of the files `names` that a command will write into `dir`
+/// is a folder there (it would fail only once the work is done).
+pub fn check_output_names(dir: &std::path::Path, names: &[&str]) -> anyhow::Result<()> {
+    match names.iter().map(|n| dir.join(n)).find(|p| p.is_dir()) {
+        Some(p) => Err(usage(format!(
+            "{} is a folder: this command writes a file there; move it or pick another --out",
+            p.display()
+        ))),
+        None => Ok(()),
+    }
 }
 
 /// Creates an output file the user named; one that cannot be created is a usage error, as

@@ -69,6 +69,11 @@ pub struct SweepIdentity {
     pub total_runs: u64,
 }
 
+/// Most Monte Carlo draws in one sweep: 4·10⁶ runs of the four algorithms, about 55 core-hours
+/// of 20 s runs at 1 kHz, checked in about 5 s before the first one, and a `runs.json` of some
+/// gigabytes.
+pub const MAX_DRAWS: u64 = 1_000_000;
+
 /// One slice of a sweep: shard `k` of `n` runs the units `u` with `u % n == k − 1` (every
 /// algorithm of a unit in the same shard, so each shard has the same mix of controllers and
 /// about the same work).
@@ -195,6 +200,12 @@ impl SweepPlan {
         }
         if options.monte_carlo == Some(0) {
             return Err(sweep_error("--monte-carlo 0: give at least one draw"));
+        }
+        if draws > MAX_DRAWS {
+            return Err(sweep_error(format!(
+                "{draws} Monte Carlo draws: at most {MAX_DRAWS} in one sweep (every draw is checked before the \
+                 first run, and its rows would fill gigabytes); run more as sweeps of other seeds"
+            )));
         }
         if !run_cases {
             cases.clear();
@@ -340,6 +351,9 @@ pub(crate) mod tests {
         assert_ne!(short.identity, plan(&SweepOptions::default()).unwrap().identity);
         assert!(plan(&SweepOptions { monte_carlo: Some(0), ..SweepOptions::default() }).is_err());
         assert!(plan(&SweepOptions { duration_s: Some(-1.0), ..SweepOptions::default() }).is_err());
+        // refused before a single draw is checked (10¹² of them would have taken days of silence)
+        let huge = plan(&SweepOptions { monte_carlo: Some(1_000_000_000_000), ..SweepOptions::default() });
+        assert!(huge.is_err_and(|e| e.to_string().contains("at most 1000000")), "a trillion draws");
     }
 
     #[test]

@@ -23,7 +23,7 @@ use ehps_control::sweep_figures::TrajectoryPoint;
 use rayon::prelude::*;
 
 use crate::simulate::load_gains;
-use crate::sweep_files::{parse_trajectory, read_shard, write_outputs};
+use crate::sweep_files::{parse_trajectory, read_shard, write_outputs, TABLE_FILES};
 
 /// Most `--threads` accepted.
 const MAX_THREADS: usize = 1024;
@@ -193,6 +193,11 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let plan = plan(args)?;
     let indices = plan.shard_runs(shard);
     ehps_cli::create_output_dir(&args.out)?;
+    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
+    if indices.is_empty() {
+        // a batch system's array may well be wider than the sweep: its folder still merges
+        tracing::warn!("shard {shard} holds none of the sweep's {} runs: its folder lists none", plan.total_runs());
+    }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
@@ -238,10 +243,10 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
         timing: vec![ShardTiming { shard: shard.to_string(), runs: total, wall_time_s, threads }],
         worst,
     };
-    let summary = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
+    let (summary, written) = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
     print!("{}", summary.to_markdown());
     println!(
-        "\n{total} runs in {wall_time_s:.1} s on {threads} thread(s) ({:.2} runs/s); wrote {}/{{runs.csv,runs.json,summary.json,summary.md,sweep.json,box_*.png,worst.png,worst_*.csv}}",
+        "\n{total} runs in {wall_time_s:.1} s on {threads} thread(s) ({:.2} runs/s); wrote {}/{written}",
         summary.timing.runs_per_s,
         args.out.display()
     );
@@ -250,6 +255,19 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
 
 /// `controller sweep-merge`.
 pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
+    // merging into a shard's own folder would overwrite its manifest, and no later merge of the
+    // set would find that shard again
+    if let Ok(out) = args.out.canonicalize() {
+        if let Some(d) = args.shards.iter().find(|d| d.canonicalize().is_ok_and(|d| d == out)) {
+            return Err(usage(format!(
+                "--out {} is the shard {} being merged: merge into a folder of its own",
+                args.out.display(),
+                d.display()
+            )));
+        }
+    }
+    ehps_cli::create_output_dir(&args.out)?;
+    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
     let shards = args.shards.iter().map(|d| read_shard(d)).collect::<anyhow::Result<Vec<_>>>()?;
     let (identity, rows) = merge(&shards).map_err(usage)?;
     let worst = worst_runs(&rows);
@@ -267,8 +285,8 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
     let mut timing: Vec<ShardTiming> = shards.iter().flat_map(|s| s.manifest.timing.clone()).collect();
     timing.sort_by(|a, b| a.shard.cmp(&b.shard));
     let manifest = Manifest { identity, shard: Shard::ALL, timing, worst };
-    let summary = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
+    let (summary, written) = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
     print!("{}", summary.to_markdown());
-    println!("\nmerged {} shards, {} runs; wrote {}", shards.len(), rows.len(), args.out.display());
+    println!("\nmerged {} shards, {} runs; wrote {}/{written}", shards.len(), rows.len(), args.out.display());
     check_failures(&summary)
 }

@@ -120,14 +120,18 @@ fn label(rows: &[RunRow], index: u64) -> String {
     }
 }
 
-/// Writes everything a folder holds; returns the summary. `worst` is each algorithm's worst run
-/// as (algorithm, index, trajectory), in the order of the manifest's `worst`.
+/// The files every folder holds (the figures and trajectories only when there are runs).
+pub const TABLE_FILES: [&str; 5] = ["runs.json", "runs.csv", "sweep.json", "summary.json", "summary.md"];
+
+/// Writes everything a folder holds; returns the summary and the files written, as
+/// `{runs.json,…}`. `worst` is each algorithm's worst run as (algorithm, index, trajectory), in
+/// the order of the manifest's `worst`.
 pub fn write_outputs(
     dir: &Path,
     manifest: &Manifest,
     rows: &[RunRow],
     worst: &[(String, u64, Vec<TrajectoryPoint>)],
-) -> anyhow::Result<Summary> {
+) -> anyhow::Result<(Summary, String)> {
     ehps_cli::create_output_dir(dir)?;
     write(dir, "runs.json", &json(&rows)?)?;
     write(dir, "runs.csv", &runs_csv(rows))?;
@@ -176,10 +180,15 @@ pub fn write_outputs(
             box_plot(dir, &stem, &format!("{} over {over}", m.label), m.label, &data)?;
         }
     }
+    let mut written: Vec<String> = TABLE_FILES.iter().map(|f| f.to_string()).collect();
+    if !rows.is_empty() {
+        written.push("box_*.{png,svg}".into());
+    }
     if !trajectories.is_empty() {
         worst_figure(dir, &trajectories)?;
+        written.extend(["worst.{png,svg}".to_string(), "worst_*.csv".to_string()]);
     }
-    Ok(summary)
+    Ok((summary, format!("{{{}}}", written.join(","))))
 }
 
 /// Reads a shard's folder back for a merge; a folder that is not a sweep's is a usage error.
