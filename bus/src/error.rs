@@ -78,7 +78,20 @@ impl BusError {
 /// What to try for an interface that would not open: a missing one is created (or the name is
 /// wrong), one that exists is brought up, or the user lacks the right to open it.
 fn open_hint(interface: &str, source: &std::io::Error) -> String {
+    // Linux's IFNAMSIZ is 16 with the terminating zero
+    if interface.is_empty() || interface.len() > 15 {
+        return format!(
+            "`{interface}` cannot be an interface name (1 to 15 characters, as `can0` or `vcan0`; \
+             `ip link show` lists them)"
+        );
+    }
     match source.raw_os_error() {
+        // EAFNOSUPPORT: the kernel has no SocketCAN (module `can`), whatever the interface
+        Some(97) => "this kernel has no SocketCAN support: load it (`modprobe can can_raw`, and `vcan` for a \
+                     virtual bus), or run on a kernel that has it (the project's VM harness, tests/vm/)"
+            .to_string(),
+        // ENXIO / EINVAL: an interface that exists but is no CAN one (`lo`, `eth0`)
+        Some(6) | Some(22) => format!("is `{interface}` a CAN interface? `ip -details link show {interface}`"),
         // ENODEV: no interface of that name
         Some(19) => format!(
             "no interface of that name: check `ip link show`; a virtual one is made with \
@@ -102,5 +115,10 @@ mod tests {
         assert!(missing.contains("ip link add dev vcan0 type vcan"), "{missing}");
         assert!(open(1).to_string().contains("CAP_NET_RAW"));
         assert!(open(100).to_string().contains("ip link set vcan0 up"));
+        assert!(open(97).to_string().contains("no SocketCAN support"), "the kernel of this machine");
+        for name in ["", "a-name-of-sixteen"] {
+            let e = BusError::Open { interface: name.into(), source: std::io::Error::from_raw_os_error(19) };
+            assert!(e.to_string().contains("cannot be an interface name"), "{e}");
+        }
     }
 }

@@ -48,9 +48,10 @@ impl BusArgs {
         self.open_passing(sends_frames, &[])
     }
 
-    /// The same, passing on the extended frames with these 29-bit identifiers (the sensor map's
-    /// messages); other extended frames are counted and dropped in the transport.
-    pub fn open_passing(&self, sends_frames: bool, extended_ids: &[u32]) -> anyhow::Result<RigTransport> {
+    /// The fault injection's settings, checked as [`Self::open_passing`] checks them (a program
+    /// that sends nothing, `sends_frames` false, can have faults injected only into what it
+    /// reads), without opening the interface.
+    pub fn check_faults(&self, sends_frames: bool) -> anyhow::Result<FaultConfig> {
         let faults = self.fault_config()?;
         if !sends_frames && faults.any() && faults.side == FaultSide::Send {
             let file = self.faults.as_deref().map(|p| p.display().to_string()).unwrap_or_default();
@@ -58,6 +59,13 @@ impl BusArgs {
                 "{file}: this program sends nothing; set side = \"receive\" to inject faults into what it reads"
             )));
         }
+        Ok(faults)
+    }
+
+    /// The same, passing on the extended frames with these 29-bit identifiers (the sensor map's
+    /// messages); other extended frames are counted and dropped in the transport.
+    pub fn open_passing(&self, sends_frames: bool, extended_ids: &[u32]) -> anyhow::Result<RigTransport> {
+        let faults = self.check_faults(sends_frames)?;
         let mut socket = SocketCan::open(&self.bus).map_err(open_error)?;
         socket.pass_extended(extended_ids);
         let bus = AnyTransport::SocketCan(socket);

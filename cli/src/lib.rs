@@ -27,17 +27,27 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// Starts logging to stderr; `RUST_LOG` wins over `--log`.
-    pub fn init_logging(&self) {
-        let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-            .or_else(|_| tracing_subscriber::EnvFilter::try_new(&self.log))
-            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    /// Starts logging to stderr; `RUST_LOG` wins over `--log`. A filter that does not parse is a
+    /// usage error (it was quietly `info`, so `--log debg` showed nothing and said nothing).
+    pub fn init_logging(&self) -> anyhow::Result<()> {
+        use tracing_subscriber::EnvFilter;
+        let filter = match std::env::var("RUST_LOG") {
+            Ok(text) if !text.trim().is_empty() => EnvFilter::try_new(&text).map_err(|e| {
+                usage(format!(
+                    "RUST_LOG={text}: {e} (a filter such as `info` or `ehps_plant_model=debug`; unset it to use --log)"
+                ))
+            })?,
+            _ => EnvFilter::try_new(&self.log).map_err(|e| {
+                usage(format!("--log {}: {e} (a filter such as `info`, `debug` or `ehps_plant_model=trace`)", self.log))
+            })?,
+        };
         // A second initialisation (in tests) is harmless: keep the first subscriber.
         let _ = tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr)
             .with_ansi(std::io::stderr().is_terminal())
             .try_init();
+        Ok(())
     }
 
     /// A progress bar over `len` units on stderr, hidden when stderr is not a terminal or

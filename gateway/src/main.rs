@@ -134,6 +134,7 @@ fn soak(common: &CommonArgs, args: &SoakArgs) -> anyhow::Result<()> {
         duration_s: args.minutes * 60.0,
         rate_hz: args.rate,
     };
+    ehps_rig::soak::validate(&options)?;
     ehps_cli::create_output_dir(&args.out)?;
     let report = ehps_rig::soak::run(common, &options)?;
     let json = serde_json::to_string_pretty(&report)?;
@@ -169,6 +170,7 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("gateway demo")?;
     // before the Zenoh session opens (the rig checks it again, as its own input)
     ehps_cli::check_duration(args.duration, "")?;
+    ehps_cli::create_output_dir(&args.out)?;
     let interface = args.bus.clone().unwrap_or_else(|| "inproc".into());
     let (gateway, zenoh) = args.telemetry.configs(&interface)?;
     let endpoints = ZenohArgs::banner(&zenoh);
@@ -235,6 +237,8 @@ fn run_config(
 
 fn run(bus: &BusArgs, telemetry: &TelemetryArgs, drive: &DriveArgs) -> anyhow::Result<()> {
     let (config, zenoh) = run_config(bus, telemetry, drive)?;
+    // the bus's own settings before the session: a bad faults file is the error to report then
+    bus.check_faults(false)?;
     let session = zenoh_args::open(zenoh)?;
     let runtime = runtime()?;
     runtime.block_on(async {
@@ -270,14 +274,13 @@ fn runtime() -> anyhow::Result<tokio::runtime::Runtime> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    cli.common.init_logging();
-    let result = match &cli.command {
+    let result = cli.common.init_logging().and_then(|()| match &cli.command {
         Command::Run { bus, telemetry, drive } => run(bus, telemetry, drive),
         Command::Demo(args) => demo(&cli.common, args),
         Command::Dashboard(args) => dashboard_cmd::run(args),
         Command::Record(args) => record_cmd::run(args),
         Command::Soak(args) => soak(&cli.common, args),
-    };
+    });
     ehps_cli::exit_with(result)
 }
 

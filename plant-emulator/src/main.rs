@@ -172,11 +172,10 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    cli.common.init_logging();
-    let result = match &cli.command {
+    let result = cli.common.init_logging().and_then(|()| match &cli.command {
         Command::Simulate { input, output, params } => simulate(&cli.common, input, output, params.as_deref()),
         Command::Run(args) => run(args),
-    };
+    });
     ehps_cli::exit_with(result)
 }
 

@@ -96,19 +96,29 @@ pub fn resident_kib() -> u64 {
 /// Longest soak, minutes (about 19 years).
 const MAX_SOAK_MINUTES: f64 = 1.0e7;
 
-/// Runs the soak. The controller is armed at start and follows the paper's sinusoid for the whole
-/// run.
-pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakReport> {
+/// Checks the options as [`run`] does, without running: for a caller that has files to create
+/// first.
+pub fn validate(options: &SoakOptions) -> anyhow::Result<()> {
+    plant_node(options).map(drop)
+}
+
+/// The soak's plant node, after the checks of the options (a usage error each).
+fn plant_node(options: &SoakOptions) -> anyhow::Result<PlantNode> {
     // bounded so that the end is a time the clock can hold (1e300 minutes panicked)
     if !(options.duration_s.is_finite() && options.duration_s > 0.0 && options.duration_s <= MAX_SOAK_MINUTES * 60.0) {
         return Err(usage(format!(
             "--minutes must be in (0, {MAX_SOAK_MINUTES:e}] (got {} min)",
-            options.duration_s / 60.0
+            ehps_protocol::number::Readable(options.duration_s / 60.0)
         )));
     }
     let plant_config = PlantNodeConfig { rate_hz: options.rate_hz, ..PlantNodeConfig::default() };
-    let mut plant =
-        PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config).map_err(usage)?;
+    PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config).map_err(usage)
+}
+
+/// Runs the soak. The controller is armed at start and follows the paper's sinusoid for the whole
+/// run.
+pub fn run(common: &CommonArgs, options: &SoakOptions) -> anyhow::Result<SoakReport> {
+    let mut plant = plant_node(options)?;
     let node_config = ControllerNodeConfig { rate_hz: options.rate_hz, arm: true, ..ControllerNodeConfig::default() };
     let mut controller = ControllerNode::new(
         options.algorithm,

@@ -140,12 +140,17 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     let mut rx = E2eReceiver::new(ids);
     let mut counts = [0u64; FrameClass::COUNT];
     let mut malformed = 0u64;
+    let mut first_malformed = None;
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let entry = match ehps_protocol::candump::parse_line(line) {
             Ok(e) => e,
             Err(e) => {
                 malformed += 1;
-                tracing::warn!("{} line {}: {e}", args.capture.display(), i + 1);
+                // a few name the trouble; a thousand would bury it
+                if malformed <= MALFORMED_LINES_SHOWN {
+                    tracing::warn!("{} line {}: {e}", args.capture.display(), i + 1);
+                }
+                first_malformed.get_or_insert(format!("line {}: {e}", i + 1));
                 continue;
             }
         };
@@ -165,6 +170,21 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
         }
     }
     let total: u64 = counts.iter().sum();
+    if total == 0 {
+        if let Some(first) = first_malformed {
+            return Err(usage(format!(
+                "{} is not a candump log (`candump -L`: `(1700000000.123456) vcan0 101#0011...`, one frame a \
+                 line): none of its {malformed} lines parses; {first}",
+                args.capture.display()
+            )));
+        }
+    }
+    if malformed > MALFORMED_LINES_SHOWN {
+        tracing::warn!("{malformed} malformed lines in all, the first {MALFORMED_LINES_SHOWN} shown");
+    }
     println!("frames={total} malformed_lines={malformed} {}", FrameClass::summary(&counts));
     Ok(())
 }
+
+/// Malformed lines of a log that `replay` names one by one.
+const MALFORMED_LINES_SHOWN: u64 = 10;

@@ -46,15 +46,14 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    cli.common.init_logging();
-    let result = match &cli.command {
+    let result = cli.common.init_logging().and_then(|()| match &cli.command {
         Command::Simulate(args) => simulate::run(&cli.common, args),
         Command::Sweep(args) => sweep::run(&cli.common, args),
         Command::SweepMerge(args) => sweep::merge_shards(args),
         Command::Run(args) => bus::run(args),
         Command::Replay(args) => bus::replay(args),
         Command::Command(args) => command::run(args),
-    };
+    });
     ehps_cli::exit_with(result)
 }
 
