@@ -261,14 +261,7 @@ impl Scenario {
                 ehps_protocol::number::Readable(self.duration_s)
             )));
         }
-        if let ReferenceSpec::Sine { period_s, .. } = &self.reference {
-            if !(period_s.is_finite() && *period_s > 0.0) {
-                return Err(ControlError::Scenario(format!(
-                    "reference.period_s = {} must be > 0",
-                    ehps_protocol::number::Readable(*period_s)
-                )));
-            }
-        }
+        self.validate_reference(stroke_m)?;
         // (a rate below the minimum is `plant_steps_per_period`'s to name)
         if self.rate_hz.is_finite()
             && self.rate_hz >= ehps_plant_model::MIN_RATE_HZ
@@ -279,23 +272,6 @@ impl Scenario {
                 "duration_s = {} is shorter than one control period (1/rate_hz = {} s)",
                 self.duration_s,
                 1.0 / self.rate_hz
-            )));
-        }
-        self.reference.check_loaded()?;
-        if let ReferenceSpec::Steps { initial_m, steps } = &self.reference {
-            // a NaN step would pass the span check below (min and max skip NaN), and steps out
-            // of order are never reached (`at` takes them in order)
-            if !(initial_m.is_finite() && finite_and_sorted(steps)) {
-                return Err(ControlError::Scenario(
-                    "reference: initial_m and every step's t_s and value must be finite, and the steps sorted by t_s"
-                        .into(),
-                ));
-            }
-        }
-        let (lo, hi) = self.reference.span();
-        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
-            return Err(ControlError::Scenario(format!(
-                "the reference spans [{lo}, {hi}] m, outside the stroke [0, {stroke_m}] m"
             )));
         }
         if let LoadProfile::Sine { period_s, .. } = &self.load {
@@ -323,11 +299,74 @@ impl Scenario {
         }
         Ok(())
     }
+
+    /// Checks the reference alone against a plant of stroke `stroke_m`: what a run on the bus
+    /// uses of a scenario (with its seed), where the node's settings give the rate and duration
+    /// and the plant is the plant.
+    pub fn validate_reference(&self, stroke_m: f64) -> Result<(), ControlError> {
+        if let ReferenceSpec::Sine { period_s, .. } = &self.reference {
+            if !(period_s.is_finite() && *period_s > 0.0) {
+                return Err(ControlError::Scenario(format!(
+                    "reference.period_s = {} must be > 0",
+                    ehps_protocol::number::Readable(*period_s)
+                )));
+            }
+        }
+        self.reference.check_loaded()?;
+        if let ReferenceSpec::Steps { initial_m, steps } = &self.reference {
+            // a NaN step would pass the span check below (min and max skip NaN), and steps out
+            // of order are never reached (`at` takes them in order)
+            if !(initial_m.is_finite() && finite_and_sorted(steps)) {
+                return Err(ControlError::Scenario(
+                    "reference: initial_m and every step's t_s and value must be finite, and the steps sorted by t_s"
+                        .into(),
+                ));
+            }
+        }
+        let (lo, hi) = self.reference.span();
+        if !(lo.is_finite() && hi.is_finite() && lo >= 0.0 && hi <= stroke_m) {
+            return Err(ControlError::Scenario(format!(
+                "the reference spans [{lo}, {hi}] m, outside the stroke [0, {stroke_m}] m"
+            )));
+        }
+        Ok(())
+    }
+
+    /// The settings of this scenario that a run on the bus does not use, by name, where they
+    /// differ from the default (a scenario file written for `simulate` says more than `run` hears).
+    pub fn unused_on_the_bus(&self) -> Vec<&'static str> {
+        let d = Scenario::default();
+        let mut unused = Vec::new();
+        for (name, differs) in [
+            ("duration_s (the node's duration_s or --duration is)", self.duration_s != d.duration_s),
+            ("rate_hz (the node's rate_hz or --rate is)", self.rate_hz != d.rate_hz),
+            ("[sensors] (the plant's sensors are)", self.sensors != d.sensors),
+            ("[load] (the plant's load is)", self.load != d.load),
+            ("delay_periods (the bus's delay is)", self.delay_periods != d.delay_periods),
+        ] {
+            if differs {
+                unused.push(name);
+            }
+        }
+        unused
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A scenario written for `simulate` (a day's duration, 3 kHz, noise) on the bus: its
+    /// reference is checked, the rest named as unused instead of refused.
+    #[test]
+    fn a_run_on_the_bus_checks_the_reference_and_names_what_it_does_not_use() {
+        let s = Scenario { duration_s: 100_000.0, rate_hz: 3000.0, ..Scenario::default() };
+        assert!(s.validate(0.5).is_err(), "too long for a simulation");
+        assert!(s.validate_reference(0.5).is_ok());
+        assert_eq!(s.unused_on_the_bus().len(), 2, "{:?}", s.unused_on_the_bus());
+        assert!(Scenario::default().unused_on_the_bus().is_empty());
+        assert!(s.validate_reference(0.3).is_err(), "the paper's sine reaches 0.4 m");
+    }
 
     #[test]
     fn the_default_is_the_papers_scenario() {

@@ -48,6 +48,36 @@ fn some(indices: &[u64]) -> String {
     }
 }
 
+/// What differs between two sweeps' identities, only that, in the words of the command line.
+fn identity_difference(a: &SweepIdentity, b: &SweepIdentity) -> String {
+    if a.fingerprint != b.fingerprint {
+        return "the spec, the files it names or the gains differ".to_string();
+    }
+    let list = |v: &[String]| if v.is_empty() { "none".to_string() } else { v.join(", ") };
+    let duration = |d: Option<f64>| d.map_or("the scenarios' own".to_string(), |d| format!("{d} s"));
+    let mut differences = Vec::new();
+    if a.seed != b.seed {
+        differences.push(format!("seed {} vs {}", a.seed, b.seed));
+    }
+    if a.monte_carlo_runs != b.monte_carlo_runs {
+        differences.push(format!("Monte Carlo draws {} vs {}", a.monte_carlo_runs, b.monte_carlo_runs));
+    }
+    if a.algorithms != b.algorithms {
+        differences.push(format!("algorithms {} vs {}", list(&a.algorithms), list(&b.algorithms)));
+    }
+    if a.cases != b.cases {
+        differences.push(format!("cases {} vs {}", list(&a.cases), list(&b.cases)));
+    }
+    if a.duration_s != b.duration_s {
+        differences.push(format!("--duration {} vs {}", duration(a.duration_s), duration(b.duration_s)));
+    }
+    if a.total_runs != b.total_runs || differences.is_empty() {
+        // only an edited manifest gets here with nothing else different
+        differences.push(format!("{} vs {} runs in all (an edited sweep.json?)", a.total_runs, b.total_runs));
+    }
+    differences.join("; ")
+}
+
 /// The rows of all `shards` by index, after checking they are one sweep's (same identity, same
 /// shard count), each shard given once, every run present exactly once.
 pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), ControlError> {
@@ -58,23 +88,7 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
     for s in shards {
         if s.manifest.identity != *identity {
             let (a, b) = (identity, &s.manifest.identity);
-            let what = if a.fingerprint != b.fingerprint {
-                "the spec, the files it names or the gains differ".to_string()
-            } else {
-                format!(
-                    "seed {} vs {}, draws {} vs {}, algorithms {:?} vs {:?}, cases {:?} vs {:?}, duration {:?} vs {:?}",
-                    a.seed,
-                    b.seed,
-                    a.monte_carlo_runs,
-                    b.monte_carlo_runs,
-                    a.algorithms,
-                    b.algorithms,
-                    a.cases,
-                    b.cases,
-                    a.duration_s,
-                    b.duration_s
-                )
-            };
+            let what = identity_difference(a, b);
             return Err(sweep_error(format!(
                 "sweep-merge: {} and {} are not shards of the same sweep ({what})",
                 first.source, s.source
@@ -171,7 +185,19 @@ mod tests {
         assert!(e.contains("given twice"), "{e}");
         let mut other = a.clone();
         other.manifest.identity.seed = 99;
-        assert!(merge(&[other, b.clone()]).unwrap_err().to_string().contains("not shards of the same sweep"));
+        let e = merge(&[other, b.clone()]).unwrap_err().to_string();
+        assert!(
+            e.ends_with(&format!("not shards of the same sweep (seed 99 vs {})", id.seed)),
+            "only what differs: {e}"
+        );
+        let mut shorter = a.clone();
+        shorter.manifest.identity.duration_s = Some(0.5);
+        let e = merge(&[shorter, b.clone()]).unwrap_err().to_string();
+        assert!(e.ends_with("(--duration 0.5 s vs the scenarios' own)"), "{e}");
+        let mut edited = a.clone();
+        edited.manifest.identity.total_runs += 1;
+        let e = merge(&[edited, b.clone()]).unwrap_err().to_string();
+        assert!(e.contains("runs in all (an edited sweep.json?)"), "{e}");
         let three = shard(3, 3, id, &[]);
         assert!(merge(&[a.clone(), three]).unwrap_err().to_string().contains("the same way"));
         let mut dup = b.clone();

@@ -50,7 +50,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("controller run")?;
     let scenario = load_scenario(args.scenario.as_deref())?;
     let nominal = PlantParams::default();
-    scenario.validate(nominal.l_m).map_err(usage)?;
+    // only the reference and the seed drive a run on the bus
+    scenario.validate_reference(nominal.l_m).map_err(usage)?;
+    for unused in scenario.unused_on_the_bus() {
+        tracing::warn!("the scenario's {unused} is not used by `controller run`");
+    }
     let controllers = load_gains(args.gains.as_deref())?;
     let mut config: ControllerNodeConfig =
         load_or_default(args.node_config.as_deref(), "node configuration", toml::from_str)?;
