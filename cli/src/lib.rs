@@ -64,6 +64,43 @@ impl CommonArgs {
         bar.set_message(what.to_string());
         bar
     }
+
+    /// [`Self::progress`] that, where the bar is hidden (a log file, CI, `--no-progress`), logs
+    /// a line every [`PROGRESS_LOG_PERIOD`] instead: a long run is never silent.
+    pub fn logged_progress(&self, len: u64, what: &str) -> LoggedProgress {
+        let now = std::time::Instant::now();
+        LoggedProgress { bar: self.progress(len, what), what: what.to_string(), len, started: now, last: now }
+    }
+}
+
+/// How often a hidden [`LoggedProgress`] logs.
+pub const PROGRESS_LOG_PERIOD: std::time::Duration = std::time::Duration::from_secs(10);
+
+/// A progress bar, or log lines where it is hidden (see [`CommonArgs::logged_progress`]).
+#[derive(Debug)]
+pub struct LoggedProgress {
+    bar: ProgressBar,
+    what: String,
+    len: u64,
+    started: std::time::Instant,
+    last: std::time::Instant,
+}
+
+impl LoggedProgress {
+    /// `position` of the `len` units done.
+    pub fn set_position(&mut self, position: u64) {
+        self.bar.set_position(position);
+        if self.bar.is_hidden() && self.last.elapsed() >= PROGRESS_LOG_PERIOD {
+            self.last = std::time::Instant::now();
+            let percent = 100.0 * position as f64 / self.len.max(1) as f64;
+            tracing::info!("{}: {percent:.0} % after {:.0} s", self.what, self.started.elapsed().as_secs_f64());
+        }
+    }
+
+    /// Removes the bar (nothing to do for log lines).
+    pub fn finish_and_clear(&self) {
+        self.bar.finish_and_clear();
+    }
 }
 
 /// `--algorithm`: the protocol's algorithm names ([`AlgorithmId::name`]), or `all`.

@@ -139,7 +139,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let file = ehps_cli::create_output_file(output)?;
     let mut out = BufWriter::new(file);
     writeln!(out, "t,x,v,p1,p2")?;
-    let bar = common.progress(commands.len() as u64, "simulating");
+    let mut bar = common.logged_progress(commands.len() as u64, "simulating");
     let started = Instant::now();
     let mut plant = Plant::new(model);
     let mut write_result = Ok(());

@@ -115,7 +115,7 @@ fn run_one(
     let mut values = [0.0; 32];
     let mut header_written = false;
     let mut io_error: Option<std::io::Error> = None;
-    let bar = common.progress(100, algorithm.name());
+    let mut bar = common.logged_progress(100, algorithm.name());
     let started = Instant::now();
     let metrics = study::run(
         algorithm,
