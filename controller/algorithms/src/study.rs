@@ -50,7 +50,7 @@ pub struct Metrics {
     pub rms_error_m: f64,
     /// max |x_d − x| over the run.
     pub max_abs_error_m: f64,
-    /// max |x_d − x| for t ≥ 2 s.
+    /// max |x_d − x| for t ≥ 2 s (0 for a run that ends before, which has no such sample).
     pub max_abs_error_steady_m: f64,
     /// ∫|e| dt.
     pub iae_m_s: f64,

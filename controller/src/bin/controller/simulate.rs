@@ -149,19 +149,23 @@ fn run_one(
     Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points: points.points }))
 }
 
-fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId]) -> String {
+/// The table of `simulate`; `steady` is false for a run that ends before
+/// [`study::STEADY_FROM_S`], whose max|e| t>=2s has no sample (0 in metrics.json) and is shown
+/// as `-`.
+fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId], steady: bool) -> String {
     let mut t = String::from(
         "algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  IAE [mm·s]  RMS u [V]  max|u| [V]     steps  wall [s]\n",
     );
     for a in order {
         if let Some(r) = results.get(a.name()) {
             let m = &r.metrics;
+            let steady_mm = if steady { format!("{:.4}", m.max_abs_error_steady_m * 1e3) } else { "-".into() };
             t.push_str(&format!(
-                "{:<10} {:>11.4} {:>12.4} {:>18.4} {:>11.3} {:>10.3} {:>11.3} {:>9} {:>9.3}\n",
+                "{:<10} {:>11.4} {:>12.4} {:>18} {:>11.3} {:>10.3} {:>11.3} {:>9} {:>9.3}\n",
                 a.name(),
                 m.rms_error_m * 1e3,
                 m.max_abs_error_m * 1e3,
-                m.max_abs_error_steady_m * 1e3,
+                steady_mm,
                 m.iae_m_s * 1e3,
                 m.rms_u_v,
                 m.max_abs_u_v,
@@ -189,7 +193,14 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&results).context("serialising metrics")?;
     std::fs::write(&json_path, json + "\n").with_context(|| format!("cannot write {}", json_path.display()))?;
     figures(&args.out, &series)?;
-    print!("{}", table(&results, &algorithms));
+    let steady = setup.scenario.duration_s > study::STEADY_FROM_S;
+    if !steady {
+        tracing::warn!(
+            "the run ends before t = {} s: max|e| t>=2s has no sample (0 in metrics.json, - below)",
+            study::STEADY_FROM_S
+        );
+    }
+    print!("{}", table(&results, &algorithms, steady));
     println!(
         "scenario: {} s at {} Hz, seed {}; wrote {}/{{metrics.json,<algorithm>.csv,tracking.png,error.png}}",
         setup.scenario.duration_s,
