@@ -167,5 +167,5 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
     assert!(stdout.contains("\"x_m\":0.25"), "{stdout}");
     assert_usage_error("controller", &["replay".into(), "/no/such.log".into()], "cannot read");
     let readme = write_file(dir.path(), "notes.md", "# A heading\n\nSome words, no frames.\n");
-    assert_usage_error("controller", &["replay".into(), readme.into()], "is not a candump log");
+    assert_usage_error("controller", &["replay".into(), readme], "is not a candump log");
 }
