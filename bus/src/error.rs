@@ -90,12 +90,15 @@ fn open_hint(interface: &str, source: &std::io::Error) -> String {
         Some(97) => "this kernel has no SocketCAN support: load it (`modprobe can can_raw`, and `vcan` for a \
                      virtual bus), or run on a kernel that has it (the project's VM harness, tests/vm/)"
             .to_string(),
-        // ENXIO / EINVAL: an interface that exists but is no CAN one (`lo`, `eth0`)
-        Some(6) | Some(22) => format!("is `{interface}` a CAN interface? `ip -details link show {interface}`"),
-        // ENODEV: no interface of that name
+        // ENODEV: no interface of that name, or (binding a CAN socket) one that is not CAN
+        Some(19) if std::path::Path::new("/sys/class/net").join(interface).exists() => format!(
+            "`{interface}` is a network interface but not a CAN one: `ip -details link show` names the \
+             CAN ones (`can0`, `vcan0`)"
+        ),
         Some(19) => format!(
             "no interface of that name: check `ip link show`; a virtual one is made with \
-             `ip link add dev {interface} type vcan && ip link set {interface} up` (module vcan)"
+             `ip link add dev {interface} type vcan && ip link set {interface} up` (module vcan; if that \
+             says `Unknown device type`, this kernel has no vcan)"
         ),
         // EACCES, EPERM
         Some(13) | Some(1) => "not permitted: run with CAP_NET_RAW (or as root)".to_string(),
@@ -110,13 +113,19 @@ mod tests {
     #[test]
     fn an_open_error_says_what_to_try() {
         let open =
-            |errno| BusError::Open { interface: "vcan0".into(), source: std::io::Error::from_raw_os_error(errno) };
+            |errno| BusError::Open { interface: "nosuchcan9".into(), source: std::io::Error::from_raw_os_error(errno) };
         let missing = open(19).to_string();
-        assert!(missing.contains("ip link add dev vcan0 type vcan"), "{missing}");
+        assert!(missing.contains("ip link add dev nosuchcan9 type vcan"), "{missing}");
         assert!(open(1).to_string().contains("CAP_NET_RAW"));
-        assert!(open(100).to_string().contains("ip link set vcan0 up"));
+        assert!(open(100).to_string().contains("ip link set nosuchcan9 up"));
         assert!(open(97).to_string().contains("no SocketCAN support"), "the kernel of this machine");
-        for name in ["", "a-name-of-sixteen"] {
+        assert!(open(19).to_string().contains("no interface of that name"), "no such interface anywhere");
+        let lo = BusError::Open { interface: "lo".into(), source: std::io::Error::from_raw_os_error(19) };
+        assert!(lo.to_string().contains("not a CAN one"), "{lo}");
+        let fifteen =
+            BusError::Open { interface: "fifteen-chars-a".into(), source: std::io::Error::from_raw_os_error(19) };
+        assert!(fifteen.to_string().contains("no interface of that name"), "{fifteen}");
+        for name in ["", "sixteen-chars-ab"] {
             let e = BusError::Open { interface: name.into(), source: std::io::Error::from_raw_os_error(19) };
             assert!(e.to_string().contains("cannot be an interface name"), "{e}");
         }

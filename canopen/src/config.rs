@@ -306,7 +306,7 @@ mod tests {
         assert!(bad(|c| c.velocity_units_per_rad_s = f64::NAN).contains("velocity_units_per_rad_s = NaN"));
         assert!(bad(|c| c.velocity_units_per_rad_s = 0.0).contains("velocity_units_per_rad_s = 0"));
         assert!(bad(|c| c.sdo_timeout_s = -1.0).contains("sdo_timeout_s = -1 must be a time in (0, 3600] s"));
-        assert!(bad(|c| c.boot_timeout_s = 1e14).contains("boot_timeout_s = 100000000000000 must be a time"));
+        assert!(bad(|c| c.boot_timeout_s = 1e14).contains("boot_timeout_s = 1e14 must be a time"));
         assert!(bad(|c| c.boot_timeout_s = f64::INFINITY).contains("boot_timeout_s = inf"));
         assert!(
             bad(|c| c.heartbeat_timeout_s = 0.1).contains("heartbeat_timeout_s = 0.1 must exceed master_heartbeat_s")

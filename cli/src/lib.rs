@@ -27,8 +27,9 @@ pub struct CommonArgs {
 }
 
 impl CommonArgs {
-    /// Starts logging to stderr; `RUST_LOG` wins over `--log`. A filter that does not parse is a
-    /// usage error (it was quietly `info`, so `--log debg` showed nothing and said nothing).
+    /// Starts logging to stderr; `RUST_LOG` wins over `--log` (or `EHPS_LOG`). A filter that does
+    /// not parse (`foo=[[[`, `=x`) is a usage error; it was quietly `info`. A bare word is a target
+    /// to the filter, so a misspelt level (`debg`) still parses: it shows the logs of no target.
     pub fn init_logging(&self) -> anyhow::Result<()> {
         use tracing_subscriber::EnvFilter;
         let filter = match std::env::var("RUST_LOG") {
@@ -38,7 +39,10 @@ impl CommonArgs {
                 ))
             })?,
             _ => EnvFilter::try_new(&self.log).map_err(|e| {
-                usage(format!("--log {}: {e} (a filter such as `info`, `debug` or `ehps_plant_model=trace`)", self.log))
+                usage(format!(
+                    "--log (or EHPS_LOG) {}: {e} (a filter such as `info`, `debug` or `ehps_plant_model=trace`)",
+                    self.log
+                ))
             })?,
         };
         // A second initialisation (in tests) is harmless: keep the first subscriber.
@@ -217,8 +221,10 @@ pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {
     })?;
     // A folder that exists is not one that takes files (read-only, or /proc): find out now, not
     // after the work whose results it was to hold.
-    let probe = dir.join(format!(".ehps-write-test-{}", std::process::id()));
-    std::fs::File::create(&probe).map_err(|e| {
+    // a name of this process and moment, created new: never someone else's file
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos());
+    let probe = dir.join(format!(".ehps-write-test-{}-{nanos}", std::process::id()));
+    std::fs::OpenOptions::new().write(true).create_new(true).open(&probe).map_err(|e| {
         usage(format!("--out {}: cannot write into it: {e} (check the path and its permissions)", dir.display()))
     })?;
     let _ = std::fs::remove_file(&probe);
@@ -252,6 +258,19 @@ pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_output_folder_that_takes_no_file_is_refused_before_the_work() {
+        let e = create_output_dir(std::path::Path::new("/proc/self")).unwrap_err();
+        assert!(e.is::<UsageError>() && e.to_string().contains("cannot write into it"), "{e}");
+        let dir = tempfile::tempdir().unwrap();
+        create_output_dir(dir.path()).unwrap();
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 0, "the probe is gone");
+        std::fs::create_dir(dir.path().join("runs.json")).unwrap();
+        assert!(check_output_names(dir.path(), &["summary.md"]).is_ok());
+        let e = check_output_names(dir.path(), &["summary.md", "runs.json"]).unwrap_err();
+        assert!(e.is::<UsageError>() && e.to_string().contains("runs.json is a folder"), "{e}");
+    }
 
     #[test]
     fn algorithm_names_are_the_protocols() {

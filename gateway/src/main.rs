@@ -170,10 +170,10 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
     let algorithm = args.algorithm.one("gateway demo")?;
     // before the Zenoh session opens (the rig checks it again, as its own input)
     ehps_cli::check_duration(args.duration, "")?;
-    ehps_cli::create_output_dir(&args.out)?;
     let interface = args.bus.clone().unwrap_or_else(|| "inproc".into());
     let (gateway, zenoh) = args.telemetry.configs(&interface)?;
     let endpoints = ZenohArgs::banner(&zenoh);
+    ehps_cli::create_output_dir(&args.out)?;
     // before the rig starts: a port taken or a login refused ends the demo here
     let session = zenoh_args::open(zenoh)?;
     let options = ehps_rig::DemoOptions {

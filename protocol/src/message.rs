@@ -115,7 +115,8 @@ pub enum TripCause {
     PlantFault = 8,
     /// The control algorithm failed (non-finite output, say).
     AlgorithmFault = 9,
-    /// A frame could not be encoded.
+    /// A frame could not be encoded; from the native plant emulator also: its model diverged, so
+    /// its measurement could not be (see the README's "The plant").
     EncodeFailure = 10,
     /// A speed beyond the pump's limit.
     SpeedLimit = 11,

@@ -168,4 +168,14 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
     assert_usage_error("controller", &["replay".into(), "/no/such.log".into()], "cannot read");
     let readme = write_file(dir.path(), "notes.md", "# A heading\n\nSome words, no frames.\n");
     assert_usage_error("controller", &["replay".into(), readme], "is not a candump log");
+    // a log filter that does not parse: it was quietly `info`
+    for (rust_log, needle) in [("", "--log (or EHPS_LOG) foo=[[["), ("x=[[", "RUST_LOG=x=[[")] {
+        let o = std::process::Command::new(ehps_integration_tests::bin("controller"))
+            .args(["--log", "foo=[[[", "replay", "/no/such.log"])
+            .env("RUST_LOG", rust_log)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.code() == Some(2) && stderr.contains(needle), "RUST_LOG={rust_log:?}: {stderr}");
+    }
 }

@@ -295,9 +295,13 @@ mod tests {
         assert!(matches!(e, GatewayError::Refused { .. }), "{e}");
         assert!(e.to_string().contains("authentication"), "{e}");
         let at = Where { mode: "peer".into(), listen: vec![DEFAULT_LISTEN.into()], ..Where::default() };
-        let e = diagnose(&at, "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address already in use");
+        let e = diagnose(
+            &at,
+            "Can not create a new TCP listener bound to tcp/127.0.0.1:7447: Address already in use at \
+             /root/.cargo/registry/src/x/zenoh-link-tcp-1.10.2/src/unicast.rs:338.",
+        );
         assert!(e.to_string().contains("--connect"), "{e}");
-        assert!(!e.to_string().contains(".rs:"), "{e}");
+        assert!(!e.to_string().contains(".rs:") && e.to_string().ends_with("Address already in use"), "{e}");
         let at = Where { listen: vec!["tcp/127.0.0.1:notaport".into()], ..at };
         let e =
             diagnose(&at, "invalid port value at /root/.cargo/registry/src/x/zenoh-link-commons-1.10.2/src/lib.rs:62.");

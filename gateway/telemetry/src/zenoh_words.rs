@@ -11,12 +11,32 @@ pub fn zenoh_words(text: &str) -> String {
     // the serde message first: a location inside its quoted text ends in `."`, not in a space
     let text = serde_message_as_words(text);
     let text = without_source_locations(&text);
-    let text = text.trim_end().trim_end_matches('.');
-    // zenoh's `Json5Err(…)` wrapper around a configuration error says nothing more
-    match text.split_once("Json5Err(") {
-        Some((before, inner)) if inner.ends_with(')') => format!("{before}{}", &inner[..inner.len() - 1]),
-        _ => text.to_string(),
+    let text = text.trim_end();
+    let text = text.strip_suffix('.').unwrap_or(text);
+    without_json5_wrapper(text)
+}
+
+/// `Json5Err(X)` → `X`, the bracket that closes it found by counting; text without a whole
+/// wrapper is left as it is. Zenoh's wrapper around a configuration error says nothing more.
+fn without_json5_wrapper(text: &str) -> String {
+    const OPEN: &str = "Json5Err(";
+    let Some(start) = text.find(OPEN) else { return text.to_string() };
+    let inner_from = start + OPEN.len();
+    let mut depth = 1usize;
+    for (i, c) in text[inner_from..].char_indices() {
+        match c {
+            '(' => depth += 1,
+            ')' => {
+                depth -= 1;
+                if depth == 0 {
+                    let close = inner_from + i;
+                    return format!("{}{}{}", &text[..start], &text[inner_from..close], &text[close + 1..]);
+                }
+            }
+            _ => {}
+        }
     }
+    text.to_string()
 }
 
 /// Drops every ` at <path>.rs:<line>` (and the period after it).
@@ -57,11 +77,14 @@ fn serde_message_as_words(text: &str) -> String {
     let mut after_msg = None;
     while let Some((i, c)) = chars.next() {
         match c {
-            '\\' => {
-                if let Some((_, escaped)) = chars.next() {
-                    msg.push(escaped);
-                }
-            }
+            '\\' => match chars.next() {
+                Some((_, 'n')) => msg.push('\n'),
+                Some((_, 't')) => msg.push('\t'),
+                Some((_, 'r')) => msg.push('\r'),
+                Some((_, escaped @ ('"' | '\\' | '\''))) => msg.push(escaped),
+                // `\0`, `\u{…}`: not worth decoding here; the text stays as Zenoh wrote it
+                _ => return text.to_string(),
+            },
             '"' => {
                 after_msg = Some(i + 1);
                 break;
@@ -127,6 +150,13 @@ mod tests {
     }
 
     #[test]
+    fn only_the_wrapper_s_own_bracket_and_one_period_go() {
+        assert_eq!(zenoh_words("Json5Err(bad (x)) - caused by y (os error 2)"), "bad (x) - caused by y (os error 2)");
+        assert_eq!(zenoh_words("Json5Err(never closed"), "Json5Err(never closed");
+        assert_eq!(zenoh_words("and so on..."), "and so on..");
+    }
+
+    #[test]
     fn words_that_only_look_like_a_location_stay() {
         for text in ["listening at tcp/127.0.0.1:7447", "at home at 5", "a file at /etc/zenoh.json5:3", "stop at x.rs:"]
         {
@@ -147,5 +177,8 @@ mod tests {
         assert_eq!(zenoh_words("E: Message { msg: \"say \\\"hi\\\"\", location: None }"), "E: say \"hi\"");
         let unparsed = "Message { msg: \"no end";
         assert_eq!(zenoh_words(unparsed), unparsed);
+        assert_eq!(zenoh_words("E: Message { msg: \"two\\nlines\", location: None }"), "E: two\nlines");
+        let unicode = "E: Message { msg: \"\\u{1b}\", location: None }";
+        assert_eq!(zenoh_words(unicode), unicode, "left as it is");
     }
 }

@@ -27,7 +27,8 @@
 //! Its side of the safety supervisor, as a pump driver's: the commanded speed is clamped to
 //! `[safety] speed_max_rad_s`; a chamber pressure above `[safety] p_max_pa` faults the node
 //! (`Status_Plant` fault with the trip cause, the pump ramps to zero as in the safe stop), latched
-//! until a `RigCommand` reset, after which a valid command resumes.
+//! until a `RigCommand` reset, after which a valid command resumes. So does a model whose state
+//! is no longer finite (`encode_failure`; the model starts again from rest).
 //!
 //! Events ([`Node::poll_event`]): every period integrated ([`PlantPeriod`]), every state change,
 //! bus trouble and every invalid `PumpCommand` frame by class.

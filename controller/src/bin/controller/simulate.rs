@@ -193,7 +193,9 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&results).context("serialising metrics")?;
     std::fs::write(&json_path, json + "\n").with_context(|| format!("cannot write {}", json_path.display()))?;
     figures(&args.out, &series)?;
-    let steady = setup.scenario.duration_s > study::STEADY_FROM_S;
+    // the last sample is at (steps − 1)·dt: a run of 2.0004 s at 1 kHz has 2000 steps, the last at 1.999 s
+    let steps = (setup.scenario.duration_s * setup.scenario.rate_hz).round();
+    let steady = (steps - 1.0) / setup.scenario.rate_hz >= study::STEADY_FROM_S - 1e-9;
     if !steady {
         tracing::warn!(
             "the run ends before t = {} s: max|e| t>=2s has no sample (0 in metrics.json, - below)",

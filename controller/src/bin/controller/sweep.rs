@@ -266,10 +266,10 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
             )));
         }
     }
-    ehps_cli::create_output_dir(&args.out)?;
-    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
     let shards = args.shards.iter().map(|d| read_shard(d)).collect::<anyhow::Result<Vec<_>>>()?;
     let (identity, rows) = merge(&shards).map_err(usage)?;
+    ehps_cli::create_output_dir(&args.out)?;
+    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
     let worst = worst_runs(&rows);
     let mut trajectories = Vec::new();
     for (algorithm, &index) in &worst {
