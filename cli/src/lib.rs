@@ -256,6 +256,7 @@ pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> 
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
