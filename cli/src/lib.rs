@@ -209,7 +209,10 @@ pub fn check_duration(duration_s: f64, hint: &str) -> anyhow::Result<()> {
     if duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S {
         Ok(())
     } else {
-        Err(usage(format!("--duration {duration_s} must be a number of seconds in (0, {MAX_DURATION_S:e}]{hint}")))
+        Err(usage(format!(
+            "--duration {} must be a number of seconds in (0, {MAX_DURATION_S:e}]{hint}",
+            ehps_protocol::number::Readable(duration_s)
+        )))
     }
 }
 

@@ -94,7 +94,7 @@ fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
     let out = dir.path().join("out").to_str().unwrap().to_string();
     let cases: Vec<(Vec<String>, &str)> = vec![
         (vec!["--rate".into(), "3000".into()], "divide"),
-        (vec!["--duration=-1".into()], "duration_s"),
+        (vec!["--duration=-1".into()], "--duration -1 must be"),
         (vec!["--scenario".into(), write("s1.toml", "duraton_s = 1.0\n")], "duraton_s"),
         (
             vec![

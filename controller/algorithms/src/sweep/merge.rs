@@ -81,7 +81,7 @@ fn identity_difference(a: &SweepIdentity, b: &SweepIdentity) -> String {
 /// The rows of all `shards` by index, after checking they are one sweep's (same identity, same
 /// shard count), each shard given once, every run present exactly once.
 pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), ControlError> {
-    let first = shards.first().ok_or_else(|| sweep_error("sweep-merge: no shard folder given"))?;
+    let first = shards.first().ok_or_else(|| sweep_error("no shard folder given"))?;
     let identity = &first.manifest.identity;
     let n = first.manifest.shard.n;
     let mut seen_shards: BTreeMap<u64, &str> = BTreeMap::new();
@@ -90,21 +90,18 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
             let (a, b) = (identity, &s.manifest.identity);
             let what = identity_difference(a, b);
             return Err(sweep_error(format!(
-                "sweep-merge: {} and {} are not shards of the same sweep ({what})",
+                "{} and {} are not shards of the same sweep ({what})",
                 first.source, s.source
             )));
         }
         if s.manifest.shard.n != n {
             return Err(sweep_error(format!(
-                "sweep-merge: {} is shard {} but {} is shard {}: all shards must split the sweep the same way",
+                "{} is shard {} but {} is shard {}: all shards must split the sweep the same way",
                 s.source, s.manifest.shard, first.source, first.manifest.shard
             )));
         }
         if let Some(other) = seen_shards.insert(s.manifest.shard.k, &s.source) {
-            return Err(sweep_error(format!(
-                "sweep-merge: shard {} is given twice ({other} and {})",
-                s.manifest.shard, s.source
-            )));
+            return Err(sweep_error(format!("shard {} is given twice ({other} and {})", s.manifest.shard, s.source)));
         }
     }
     let missing_shards: Vec<u64> = (1..=n).filter(|k| !seen_shards.contains_key(k)).collect();
@@ -113,12 +110,12 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
         for r in &s.rows {
             if r.index >= identity.total_runs {
                 return Err(sweep_error(format!(
-                    "sweep-merge: {} has run {}, beyond the sweep's {} runs",
+                    "{} has run {}, beyond the sweep's {} runs",
                     s.source, r.index, identity.total_runs
                 )));
             }
             if by_index.insert(r.index, r.clone()).is_some() {
-                return Err(sweep_error(format!("sweep-merge: run {} appears twice (again in {})", r.index, s.source)));
+                return Err(sweep_error(format!("run {} appears twice (again in {})", r.index, s.source)));
             }
         }
     }
@@ -139,7 +136,7 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
         } else {
             format!("shard(s) {} of {n} not given", some(&missing_shards))
         };
-        return Err(sweep_error(format!("sweep-merge: runs {listed} are missing: {hint}")));
+        return Err(sweep_error(format!("runs {listed} are missing: {hint}")));
     }
     Ok((identity.clone(), by_index.into_values().collect()))
 }

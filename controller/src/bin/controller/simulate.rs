@@ -75,6 +75,13 @@ pub fn load_gains(path: Option<&Path>) -> anyhow::Result<ControllerConfig> {
 fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     let mut scenario = load_scenario(args.scenario.as_deref())?;
     if let Some(d) = args.duration {
+        // named as the option, not as the scenario key it overrides
+        if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+            return Err(usage(format!(
+                "--duration {} must be a number of seconds in (0, 86400]",
+                ehps_protocol::number::Readable(d)
+            )));
+        }
         scenario.duration_s = d;
     }
     if let Some(r) = args.rate {

@@ -18,6 +18,7 @@ use ehps_algorithms::study;
 use ehps_algorithms::sweep::merge::{merge, Manifest};
 use ehps_algorithms::sweep::summary::{worst_runs, ShardTiming, Summary};
 use ehps_algorithms::sweep::{CaseKind, RunRow, Shard, SweepOptions, SweepPlan};
+use ehps_algorithms::ControlError;
 use ehps_cli::{read_input, usage, AlgorithmArg, CommonArgs};
 use ehps_control::sweep_figures::TrajectoryPoint;
 use rayon::prelude::*;
@@ -95,7 +96,11 @@ fn plan(args: &SweepArgs) -> anyhow::Result<SweepPlan> {
         algorithms: args.algorithm.algorithms(),
         controllers: load_gains(args.gains.as_deref())?,
     };
-    SweepPlan::new(&text, &options, &mut load).map_err(|e| usage(format!("{}: {e}", args.spec.display())))
+    SweepPlan::new(&text, &options, &mut load).map_err(|e| match e {
+        // a command-line option's error is not the spec's
+        ControlError::Sweep(message) if message.starts_with("--") => usage(message),
+        e => usage(format!("{}: {e}", args.spec.display())),
+    })
 }
 
 /// A panic's message.
