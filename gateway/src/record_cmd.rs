@@ -237,7 +237,7 @@ fn record(
             let _ = tx.send(received);
         })
         .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {key_expr}: {}", ehps_telemetry::zenoh_words(&e.to_string())))?;
+        .map_err(|e| anyhow::anyhow!("subscribing to {key_expr}: {}", ehps_telemetry::zenoh_words(e)))?;
     tracing::info!(
         "recording {key_expr} from {banner} into {}{}",
         args.out.display(),
@@ -281,7 +281,7 @@ fn record(
     }
     drop(rx);
     if let Err(e) = subscriber.undeclare().wait() {
-        tracing::warn!("undeclaring the subscriber: {}", ehps_telemetry::zenoh_words(&e.to_string()));
+        tracing::warn!("undeclaring the subscriber: {}", ehps_telemetry::zenoh_words(e));
     }
     let (writer, stats) = recorder.finish().context("finishing the MCAP file")?;
     let file = writer.into_inner().map_err(|e| e.into_error()).context("writing the MCAP file")?;

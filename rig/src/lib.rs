@@ -206,7 +206,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
                 let sub = session
                     .declare_subscriber(format!("ehps/{rig}/bus"))
                     .await
-                    .map_err(|e| anyhow::anyhow!("zenoh: {}", ehps_telemetry::zenoh_words(&e.to_string())))?;
+                    .map_err(|e| anyhow::anyhow!("zenoh: {}", ehps_telemetry::zenoh_words(e)))?;
                 let watch = async {
                     while let Ok(sample) = sub.recv_async().await {
                         if let Ok(ehps_telemetry::schema::BusPayload { bus_load: load, .. }) =

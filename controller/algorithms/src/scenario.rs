@@ -228,6 +228,9 @@ pub struct Scenario {
 /// bound on the command buffer the study allocates.
 pub const MAX_DELAY_PERIODS: u32 = 1000;
 
+/// Longest simulated run, s: a day.
+pub const MAX_DURATION_S: f64 = 86_400.0;
+
 impl Default for Scenario {
     fn default() -> Self {
         Self {
@@ -255,9 +258,9 @@ impl Scenario {
 
     /// Checks the scenario against a plant of stroke `stroke_m`.
     pub fn validate(&self, stroke_m: f64) -> Result<(), ControlError> {
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= 86_400.0) {
+        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= MAX_DURATION_S) {
             return Err(ControlError::Scenario(format!(
-                "duration_s = {} must be in (0, 86400]",
+                "duration_s = {} must be in (0, {MAX_DURATION_S}]",
                 ehps_protocol::number::Readable(self.duration_s)
             )));
         }

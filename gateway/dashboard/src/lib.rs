@@ -148,7 +148,7 @@ impl Dashboard {
         session: zenoh::Session,
         stop: impl std::future::Future<Output = ()> + Send + 'static,
     ) -> Result<(), DashboardError> {
-        let zerr = |e: zenoh::Error| DashboardError::Zenoh(ehps_telemetry::zenoh_words(&e.to_string()));
+        let zerr = |e: zenoh::Error| DashboardError::Zenoh(ehps_telemetry::zenoh_words(e));
         let (tx, _) = broadcast::channel(CHANNEL_CAPACITY);
         let shared = Arc::new(Shared { hub: Mutex::new(Hub::default()), tx });
         let on_sample = shared.clone();

@@ -87,7 +87,7 @@ pub async fn run_gateway<T: Transport>(
     stop: impl std::future::Future<Output = ()>,
 ) -> Result<(), GatewayError> {
     validate_rig(&config.rig)?;
-    let zerr = |e: zenoh::Error| GatewayError::Zenoh(crate::zenoh_words(&e.to_string()));
+    let zerr = |e: zenoh::Error| GatewayError::Zenoh(crate::zenoh_words(e));
     let _alive =
         session.liveliness().declare_token(format!("ehps/{}/alive/gateway", config.rig)).await.map_err(zerr)?;
     let mut publishers = Vec::new();
@@ -115,7 +115,7 @@ pub async fn run_gateway<T: Transport>(
                 Ok(()) => {
                     publish_counters.published.fetch_add(1, Ordering::Relaxed);
                 }
-                Err(e) => tracing::warn!("zenoh put: {}", crate::zenoh_words(&e.to_string())),
+                Err(e) => tracing::warn!("zenoh put: {}", crate::zenoh_words(e)),
             }
             if let Ok(mut h) = history.lock() {
                 h.push(key, unix_now_s(), seq, kept);

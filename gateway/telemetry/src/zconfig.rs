@@ -63,7 +63,7 @@ pub enum Fallback {
 }
 
 fn zerr(e: impl std::fmt::Display) -> GatewayError {
-    GatewayError::ZenohConfig(crate::zenoh_words(&e.to_string()))
+    GatewayError::ZenohConfig(crate::zenoh_words(e))
 }
 
 fn secure_default(mode: &str, listen: &[String]) -> String {

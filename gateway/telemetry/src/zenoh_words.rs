@@ -7,9 +7,9 @@
 
 /// `text` without the `at <path>.rs:<line>` locations, and with a serde `Message { … }` written
 /// as its message and its line and column.
-pub fn zenoh_words(text: &str) -> String {
+pub fn zenoh_words(error: impl std::fmt::Display) -> String {
     // the serde message first: a location inside its quoted text ends in `."`, not in a space
-    let text = serde_message_as_words(text);
+    let text = serde_message_as_words(&error.to_string());
     let text = without_source_locations(&text);
     let text = text.trim_end();
     let text = text.strip_suffix('.').unwrap_or(text);

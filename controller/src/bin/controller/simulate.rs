@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use ehps_algorithms::scenario::{ReferenceSpec, Scenario};
+use ehps_algorithms::scenario::{ReferenceSpec, Scenario, MAX_DURATION_S};
 use ehps_algorithms::study::{self, Metrics, StudySetup};
 use ehps_algorithms::{ControllerConfig, Internals};
 use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
@@ -76,9 +76,9 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     let mut scenario = load_scenario(args.scenario.as_deref())?;
     if let Some(d) = args.duration {
         // named as the option, not as the scenario key it overrides
-        if !(d.is_finite() && d > 0.0 && d <= 86_400.0) {
+        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
             return Err(usage(format!(
-                "--duration {} must be a number of seconds in (0, 86400]",
+                "--duration {} must be a number of seconds in (0, {MAX_DURATION_S}]",
                 ehps_protocol::number::Readable(d)
             )));
         }

@@ -123,16 +123,16 @@ fn label(rows: &[RunRow], index: u64) -> String {
 /// The files every folder holds (the figures and trajectories only when there are runs).
 pub const TABLE_FILES: [&str; 5] = ["runs.json", "runs.csv", "sweep.json", "summary.json", "summary.md"];
 
-/// Writes everything a folder holds; returns the summary and the files written, as
-/// `{runs.json,…}`. `worst` is each algorithm's worst run as (algorithm, index, trajectory), in
-/// the order of the manifest's `worst`.
+/// Writes everything a folder holds into `dir`, which the caller has created and checked
+/// (`create_output_dir`, `check_output_names`: before the work, not after it); returns the summary
+/// and the files written, as `{runs.json,…}`. `worst` is each algorithm's worst run as (algorithm,
+/// index, trajectory), in the order of the manifest's `worst`.
 pub fn write_outputs(
     dir: &Path,
     manifest: &Manifest,
     rows: &[RunRow],
     worst: &[(String, u64, Vec<TrajectoryPoint>)],
 ) -> anyhow::Result<(Summary, String)> {
-    ehps_cli::create_output_dir(dir)?;
     write(dir, "runs.json", &json(&rows)?)?;
     write(dir, "runs.csv", &runs_csv(rows))?;
     write(dir, "sweep.json", &json(manifest)?)?;
