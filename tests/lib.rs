@@ -3,8 +3,9 @@
 //! The binaries are looked up next to the test executable (`target/<profile>/`), so
 //! `cargo test --release --workspace` tests what `cargo build --release --workspace --bins --tests`
 //! built (as `tests/run-all` does). Built with `--tests`, they have the dev-dependencies' features
-//! too (tokio's `test-util`, regex-syntax's `unicode`), which add API but change no behaviour here;
-//! a plain `cargo build --release` builds them without.
+//! too (tokio's `test-util`, regex-syntax's `unicode`), which add API but change no behaviour here.
+//! The gateway's build has them as well (`workspace-hack/`), so the main job runs the binary that
+//! the tests ran; a plain `cargo build --release -p ehps-control` builds the controller without.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -1,0 +1,73 @@
+//! The main job and the tests share one build: every crate in the gateway's tree has the same
+//! features in `cargo run -p ehps-gateway` as in `tests/run-all`'s workspace build with its
+//! dev-dependencies. Without `workspace-hack`, tokio's `test-util` (from the tests) alone rebuilt
+//! tokio and all of zenoh for whichever of the two came second; a new dev-dependency that turns on
+//! another feature of a shared crate makes this test fail and names the crate.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::process::Command;
+
+/// Each package of a `cargo tree --format '{p}|{f}'` output and the feature sets it is built with
+/// (more than one where it is built for the host, as a build or proc-macro dependency, too).
+fn feature_sets(tree: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let mut sets: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    for line in tree.lines().filter(|l| !l.trim().is_empty()) {
+        let (package, features) = line.split_once('|').unwrap_or((line, ""));
+        // `name vX.Y.Z (path)`, with `(*)` or `(proc-macro)` after it in some lines
+        let package: Vec<&str> = package.split_whitespace().take(2).collect();
+        let features = features.trim().trim_end_matches("(*)").trim();
+        sets.entry(package.join(" ")).or_default().insert(features.to_string());
+    }
+    sets
+}
+
+/// `cargo tree` of the repository with `args`, as `feature_sets` reads it.
+fn tree(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let manifest = ehps_integration_tests::repo_root().join("Cargo.toml");
+    let out = Command::new(cargo)
+        .args(["tree", "--offline", "--locked", "--prefix", "none", "--format", "{p}|{f}"])
+        .args(args)
+        .arg("--manifest-path")
+        .arg(&manifest)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
+    assert!(out.status.success(), "cargo tree {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    feature_sets(&String::from_utf8_lossy(&out.stdout))
+}
+
+/// The packages of `part` whose feature sets differ in `whole`, with both.
+fn differences(part: &BTreeMap<String, BTreeSet<String>>, whole: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
+    part.iter()
+        .filter(|(package, sets)| whole.get(*package) != Some(sets))
+        .map(|(package, sets)| format!("{package}: {sets:?} here, {:?} in the workspace", whole.get(package)))
+        .collect()
+}
+
+#[test]
+fn the_check_itself_finds_a_feature_that_only_the_tests_turn_on() {
+    let main_job = feature_sets("tokio v1.54.1|rt,time\nzenoh v1.10.2|auth_usrpwd\nserde v1.0.230|std (*)\n");
+    let workspace = feature_sets(
+        "tokio v1.54.1|rt,test-util,time\nzenoh v1.10.2|auth_usrpwd\nserde v1.0.230|std\ntempfile v3.27.0|default\n",
+    );
+    let found = differences(&main_job, &workspace);
+    assert_eq!(found.len(), 1, "{found:?}");
+    assert!(found[0].starts_with("tokio v1.54.1") && found[0].contains("test-util"), "{found:?}");
+    // a crate only the tests use (tempfile) is no difference: the main job does not build it
+    assert!(differences(&workspace, &workspace).is_empty());
+}
+
+#[test]
+fn the_main_job_builds_its_dependencies_with_the_features_the_tests_build_them_with() {
+    let gateway = tree(&["-p", "ehps-gateway", "-e", "normal,build"]);
+    assert!(gateway.keys().any(|p| p.starts_with("zenoh ")), "the gateway's tree lists zenoh: {:?}", gateway.keys());
+    let workspace = tree(&["--workspace", "-e", "normal,build,dev"]);
+    let found = differences(&gateway, &workspace);
+    assert!(
+        found.is_empty(),
+        "`cargo run -p ehps-gateway` and tests/run-all would build these with other features, and so \
+         everything above them twice; add the workspace's features to workspace-hack/Cargo.toml:\n{}",
+        found.join("\n")
+    );
+}
