@@ -198,13 +198,23 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
         );
     }
     let m = &s.metrics;
+    // as `controller simulate` shows it: a run that ended before 2 s has no figure there
+    let steady_mm = if s.steady_samples > 0 {
+        format!("{:.4}", m.max_abs_error_steady_m * 1e3)
+    } else {
+        eprintln!(
+            "demo: the run ended before t = {} s: max|e| t>=2s has no sample (0 in metrics.json, - below)",
+            ehps_rig::STEADY_FROM_S
+        );
+        "-".into()
+    };
     println!("algorithm   RMS e [mm]  max|e| [mm]  max|e| t>=2s [mm]  RMS u [V]     steps  reaction p50/p99 [µs]  published  drops");
     println!(
-        "{:<10} {:>11.4} {:>12.4} {:>18.4} {:>10.3} {:>9} {:>10.0} / {:<8.0} {:>10} {:>6}",
+        "{:<10} {:>11.4} {:>12.4} {:>18} {:>10.3} {:>9} {:>10.0} / {:<8.0} {:>10} {:>6}",
         s.algorithm,
         m.rms_error_m * 1e3,
         m.max_abs_error_m * 1e3,
-        m.max_abs_error_steady_m * 1e3,
+        steady_mm,
         m.rms_u_v,
         m.steps,
         s.reaction_p50_us,

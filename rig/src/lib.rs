@@ -23,6 +23,9 @@ use ehps_cli::{usage, CommonArgs};
 use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
 use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
 use ehps_plant_model::{Model, Plant, PlantParams};
+
+/// From this control time on the demo's max|e| after 2 s counts ([`DemoSummary::steady_samples`]).
+pub use ehps_algorithms::study::STEADY_FROM_S;
 use ehps_protocol::{AlgorithmId, NodeEvent, NodeState};
 use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
@@ -57,6 +60,9 @@ pub struct DemoSummary {
     pub algorithm: &'static str,
     /// Tracking metrics as the controller measured them, over the bus.
     pub metrics: Metrics,
+    /// Of those, the samples at t ≥ 2 s: 0 for a run that ended (or was stopped) before, whose
+    /// max|e| after 2 s is then 0 for want of a sample (not in `metrics.json`).
+    pub steady_samples: u64,
     /// Reaction time of the controller, median, µs.
     pub reaction_p50_us: f64,
     /// 99th percentile, µs.
@@ -324,6 +330,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     let summary = DemoSummary {
         algorithm: algorithm.name(),
         metrics,
+        steady_samples: progress.metrics.steady_samples(),
         reaction_p50_us: q(0.5),
         reaction_p99_us: q(0.99),
         reaction_max_us: controller_report.reaction.max_ns() as f64 / 1000.0,

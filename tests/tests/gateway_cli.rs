@@ -44,3 +44,25 @@ fn a_dashboard_port_already_taken_ends_the_demo_before_it_starts() {
     .collect();
     assert_usage_error("gateway", &args, "another address with --dashboard");
 }
+
+#[test]
+fn a_demo_that_ends_before_two_seconds_shows_no_figure_after_two_seconds() {
+    let free = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let dir = tempfile::tempdir().unwrap();
+    let listen = format!("tcp/127.0.0.1:{free}");
+    let out = dir.path().display().to_string();
+    let run =
+        ehps_integration_tests::run("gateway", &["demo", "--duration", "0.5", "--listen", &listen, "--out", &out]);
+    let (stdout, stderr) = (String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    assert!(run.status.success(), "{stdout}\n{stderr}");
+    // the row under the header: algorithm, RMS e, max|e|, then `-` where a 0 used to stand
+    let row: Vec<&str> = stdout
+        .lines()
+        .find(|l| l.starts_with("proposed"))
+        .unwrap_or_else(|| panic!("{stdout}"))
+        .split_whitespace()
+        .collect();
+    assert_eq!(row[3], "-", "{stdout}");
+    assert!(row[2].parse::<f64>().unwrap() > 0.0, "max|e| over the run is a figure: {stdout}");
+    assert!(stderr.contains("max|e| t>=2s has no sample"), "{stderr}");
+}

@@ -85,6 +85,7 @@ pub struct MetricsAccumulator {
     iae: f64,
     max_u: f64,
     n: u64,
+    n_steady: u64,
 }
 
 impl MetricsAccumulator {
@@ -95,10 +96,17 @@ impl MetricsAccumulator {
         self.max_e = self.max_e.max(e.abs());
         if t >= STEADY_FROM_S - 1e-9 {
             self.max_e_steady = self.max_e_steady.max(e.abs());
+            self.n_steady += 1;
         }
         self.iae += e.abs() * dt;
         self.max_u = self.max_u.max(u.abs());
         self.n += 1;
+    }
+
+    /// Samples at t ≥ [`STEADY_FROM_S`] so far: with none, the max|e| after 2 s of
+    /// [`Self::finish`] is 0 for want of a sample, which a table should not show as a figure.
+    pub fn steady_samples(&self) -> u64 {
+        self.n_steady
     }
 
     /// The figures so far.
@@ -388,6 +396,29 @@ mod tests {
         }
         setup.plant = PlantParams::default();
         assert!(run(AlgorithmId::Pid, &setup, |_| {}, |_| {}).is_ok());
+    }
+
+    /// Gains that are finite but absurd (K_s = 1e308) overflow the force demand to ±∞, and its
+    /// rate ∞ − ∞ to NaN: the run stops at that command, before the plant gets it, and says which
+    /// controller gave it.
+    #[test]
+    fn a_command_that_is_not_finite_ends_the_run_before_the_plant_gets_it() {
+        let mut setup = StudySetup::paper();
+        setup.scenario.duration_s = 0.5;
+        setup.controllers.bsmc.gains.k_s = 1.0e308;
+        let mut rows = 0;
+        match run(AlgorithmId::Bsmc, &setup, |_| rows += 1, |_| {}) {
+            Err(e @ ControlError::NonFiniteCommand { algorithm, t_s }) => {
+                assert_eq!(algorithm, AlgorithmId::Bsmc.name());
+                assert!(t_s < 0.5, "{t_s}");
+                // every row handed out had a finite command; the one that was not is not a row
+                assert_eq!(rows as f64, (t_s / 1e-4).round(), "{rows} rows before t = {t_s}");
+                assert!(e.to_string().contains("not finite"), "{e}");
+            }
+            other => panic!("{other:?}"),
+        }
+        setup.controllers = ControllerConfig::default();
+        assert!(run(AlgorithmId::Bsmc, &setup, |_| {}, |_| {}).is_ok());
     }
 
     #[test]
