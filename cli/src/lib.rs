@@ -8,6 +8,7 @@
 
 pub mod bus;
 pub mod drive;
+pub mod output_size;
 
 use std::io::IsTerminal;
 use std::process::ExitCode;

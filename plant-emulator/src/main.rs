@@ -8,6 +8,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use ehps_cli::output_size::{CountingWriter, SizeWatch};
 use ehps_cli::{load_or_default, read_input, usage, CommonArgs};
 use ehps_plant_model::open_loop::{parse_input_csv, run_open_loop};
 use ehps_plant_model::{Model, Plant, PlantParams, DEFAULT_STEP_S};
@@ -139,8 +140,10 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
     let file = ehps_cli::create_output_file(output)?;
-    let mut out = BufWriter::new(file);
+    let mut out = CountingWriter::new(BufWriter::new(file));
     writeln!(out, "t,x,v,p1,p2")?;
+    // a row for t = 0 and one for each command
+    let mut size = SizeWatch::new(output, commands.len() as u64 + 1);
     let mut bar = common.logged_progress(commands.len() as u64, "simulating");
     let started = Instant::now();
     let mut plant = Plant::new(model);
@@ -148,6 +151,9 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let run = run_open_loop(&mut plant, &commands, f_ext_n, DEFAULT_STEP_S, |i, t, s| {
         if write_result.is_ok() {
             write_result = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa);
+        }
+        if let Some(warning) = size.row(i as u64 + 1, out.bytes()) {
+            tracing::warn!("{warning}");
         }
         if i % 10_000 == 0 {
             bar.set_position(i as u64);

@@ -9,6 +9,7 @@ use anyhow::Context;
 use ehps_algorithms::scenario::{ReferenceSpec, Scenario, MAX_DURATION_S};
 use ehps_algorithms::study::{self, Metrics, StudySetup};
 use ehps_algorithms::{ControllerConfig, Internals};
+use ehps_cli::output_size::{CountingWriter, SizeWatch};
 use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
 use ehps_plant_model::PlantParams;
 use ehps_protocol::AlgorithmId;
@@ -116,8 +117,10 @@ fn run_one(
 ) -> anyhow::Result<(MetricsJson, Series)> {
     let csv_path = dir.join(format!("{}.csv", algorithm.name()));
     let file = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-    let mut csv = BufWriter::new(file);
+    let mut csv = CountingWriter::new(BufWriter::new(file));
     let steps = (setup.scenario.duration_s * setup.scenario.rate_hz).round().max(1.0) as usize;
+    let mut size = SizeWatch::new(&csv_path, steps as u64);
+    let mut rows = 0u64;
     let mut points = Decimator::new(steps, 4000);
     let mut values = [0.0; 32];
     let mut header_written = false;
@@ -140,6 +143,10 @@ fn run_one(
             })();
             if let Err(e) = result {
                 io_error = Some(e);
+            }
+            rows += 1;
+            if let Some(warning) = size.row(rows, csv.bytes()) {
+                tracing::warn!("{warning}");
             }
             points.push(TrackingPoint { t_s: row.t_s, x_ref_m: row.x_d_m, x_m: row.x_m });
         },
