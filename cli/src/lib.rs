@@ -10,6 +10,7 @@ pub mod bus;
 pub mod drive;
 pub mod output_size;
 
+use std::cell::Cell;
 use std::io::IsTerminal;
 use std::process::ExitCode;
 
@@ -74,7 +75,13 @@ impl CommonArgs {
     /// a line every [`PROGRESS_LOG_PERIOD`] instead: a long run is never silent.
     pub fn logged_progress(&self, len: u64, what: &str) -> LoggedProgress {
         let now = std::time::Instant::now();
-        LoggedProgress { bar: self.progress(len, what), what: what.to_string(), len, started: now, last: now }
+        LoggedProgress {
+            bar: self.progress(len, what),
+            what: what.to_string(),
+            len,
+            started: now,
+            last: Cell::new(now),
+        }
     }
 }
 
@@ -88,18 +95,24 @@ pub struct LoggedProgress {
     what: String,
     len: u64,
     started: std::time::Instant,
-    last: std::time::Instant,
+    // a Cell, so that a run's row and progress callbacks can both hold the bar
+    last: Cell<std::time::Instant>,
 }
 
 impl LoggedProgress {
     /// `position` of the `len` units done.
-    pub fn set_position(&mut self, position: u64) {
+    pub fn set_position(&self, position: u64) {
         self.bar.set_position(position);
-        if self.bar.is_hidden() && self.last.elapsed() >= PROGRESS_LOG_PERIOD {
-            self.last = std::time::Instant::now();
+        if self.bar.is_hidden() && self.last.get().elapsed() >= PROGRESS_LOG_PERIOD {
+            self.last.set(std::time::Instant::now());
             let percent = 100.0 * position as f64 / self.len.max(1) as f64;
             tracing::info!("{}: {percent:.0} % after {:.0} s", self.what, self.started.elapsed().as_secs_f64());
         }
+    }
+
+    /// Logs a warning without tearing the bar (it is redrawn under the line).
+    pub fn warn(&self, message: &str) {
+        self.bar.suspend(|| tracing::warn!("{message}"));
     }
 
     /// Removes the bar (nothing to do for log lines).

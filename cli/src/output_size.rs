@@ -2,11 +2,12 @@
 //! how much it will write and whether the disk holds it, instead of failing at the end (a day at
 //! 10 kHz is 160–440 GB of `controller simulate` CSV per algorithm).
 
+use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-/// Rows after which the size is projected: enough that the row width is typical (the first rows,
-/// at rest, are shorter), few enough that the warning comes at once.
+/// Rows after which the size is first projected: few enough that the warning comes at once (the
+/// projections after more rows, [`PROJECT_AT_ROWS`], follow the row width as the run moves).
 pub const ROWS_TO_PROJECT: u64 = 1000;
 
 /// A projected file above this size is named even when it fits, bytes (10 GB).
@@ -43,22 +44,37 @@ impl<W: Write> Write for CountingWriter<W> {
     }
 }
 
-/// Bytes free to this user on the filesystem that holds `path`, if the system says.
+/// Bytes free to this user on the filesystem that holds the open `file`, if the system says (the
+/// file itself, not its folder's path: a symbolic link may point to another disk).
 // fsblkcnt_t and c_ulong are u64 here, u32 on some 32-bit targets
 #[allow(clippy::useless_conversion)]
-pub fn free_bytes(path: &Path) -> Option<u64> {
-    let s = nix::sys::statvfs::statvfs(path).ok()?;
+pub fn free_bytes(file: &File) -> Option<u64> {
+    let s = nix::sys::statvfs::fstatvfs(file).ok()?;
     Some(u64::from(s.blocks_available()).saturating_mul(u64::from(s.fragment_size())))
 }
 
-/// The warning for a file projected at `projected` bytes with `free` bytes free, if one is due:
-/// it does not fit, or it is above [`LARGE_BYTES`].
-pub fn projection_warning(path: &Path, projected: u64, free: Option<u64>) -> Option<String> {
+/// The warning for a file projected at `projected` bytes, with `files_after` files of about its
+/// size to be written after it on the same filesystem and `free` bytes free there, if one is
+/// due: together they do not fit (then `advice` says what to do), or the file is above
+/// [`LARGE_BYTES`].
+pub fn projection_warning(
+    path: &Path,
+    projected: u64,
+    files_after: u64,
+    free: Option<u64>,
+    advice: &str,
+) -> Option<String> {
     let gb = |b: u64| b as f64 / 1e9;
+    let together = projected.saturating_mul(files_after.saturating_add(1));
+    let with_the_rest = if files_after > 0 {
+        format!(", and with the {files_after} file(s) after it, if theirs are the same, about {:.1} GB", gb(together))
+    } else {
+        String::new()
+    };
     match free {
-        Some(free) if projected > free => Some(format!(
-            "{} will not fit: at this rate it grows to about {:.1} GB, and its filesystem has {:.1} GB free; \
-             stop it (Ctrl-C) and shorten --duration or lower --rate, or pick another --out",
+        Some(free) if together > free => Some(format!(
+            "{} will not fit: at this rate it grows to about {:.1} GB{with_the_rest}, and its filesystem has \
+             {:.1} GB free; {advice}",
             path.display(),
             gb(projected),
             gb(free)
@@ -73,34 +89,60 @@ pub fn projection_warning(path: &Path, projected: u64, free: Option<u64>) -> Opt
     }
 }
 
-/// Watches a CSV of `total_rows` rows as it is written and gives its warning once, after
-/// [`ROWS_TO_PROJECT`] rows, if [`projection_warning`] has one.
+/// Rows after which the size is projected (again): the first rows of a run at rest are shorter
+/// than the rows of its motion, so a projection from them alone can miss by a factor of 2–3.
+pub const PROJECT_AT_ROWS: [u64; 3] = [ROWS_TO_PROJECT, 100_000, 1_000_000];
+
+/// Watches a CSV of `total_rows` rows as it is written and gives a warning, at most one, when a
+/// projection at [`PROJECT_AT_ROWS`] has one ([`projection_warning`]). A file that is not a
+/// regular file (`/dev/null`, a pipe) is not watched.
 #[derive(Debug)]
 pub struct SizeWatch {
     path: PathBuf,
     total_rows: u64,
-    projected: bool,
+    files_after: u64,
+    free: Option<u64>,
+    advice: &'static str,
+    watched: bool,
+    next: usize,
 }
 
 impl SizeWatch {
-    /// A watch of the file at `path`, which will hold `total_rows` rows.
-    pub fn new(path: &Path, total_rows: u64) -> Self {
-        Self { path: path.to_path_buf(), total_rows, projected: false }
+    /// A watch of the open `file` at `path`, which will hold `total_rows` rows, with
+    /// `files_after` files of about its size to follow on the same filesystem; `advice` ends a
+    /// warning that they will not fit (the options of the command that writes them).
+    pub fn new(path: &Path, file: &File, total_rows: u64, files_after: u64, advice: &'static str) -> Self {
+        let regular = file.metadata().is_ok_and(|m| m.is_file());
+        let free = if regular { free_bytes(file) } else { None };
+        Self::with_free(path, regular, free, total_rows, files_after, advice)
+    }
+
+    /// [`Self::new`] with the free space given (`watched` false: nothing to watch).
+    pub fn with_free(
+        path: &Path,
+        watched: bool,
+        free: Option<u64>,
+        total_rows: u64,
+        files_after: u64,
+        advice: &'static str,
+    ) -> Self {
+        Self { path: path.to_path_buf(), total_rows, files_after, free, advice, watched, next: 0 }
     }
 
     /// After each row: `rows` written so far in `bytes` (header included). Returns the warning
-    /// to log, at most once.
+    /// to log, at most once a file.
     pub fn row(&mut self, rows: u64, bytes: u64) -> Option<String> {
-        if self.projected || rows < ROWS_TO_PROJECT.min(self.total_rows.max(1)) {
+        let at = (*PROJECT_AT_ROWS.get(self.next)?).min(self.total_rows.max(1));
+        if !self.watched || rows < at {
             return None;
         }
-        self.projected = true;
+        self.next += 1;
         let projected = (bytes as f64 * self.total_rows as f64 / rows as f64) as u64;
-        let dir = match self.path.parent() {
-            Some(d) if !d.as_os_str().is_empty() => d,
-            _ => Path::new("."),
-        };
-        projection_warning(&self.path, projected, free_bytes(dir))
+        let warning = projection_warning(&self.path, projected, self.files_after, self.free, self.advice);
+        if warning.is_some() {
+            self.next = PROJECT_AT_ROWS.len();
+        }
+        warning
     }
 }
 
@@ -109,28 +151,49 @@ impl SizeWatch {
 mod tests {
     use super::*;
 
+    const ADVICE: &str = "shorten --duration";
+
     #[test]
     fn a_file_that_does_not_fit_or_is_large_is_named_and_a_small_one_is_not() {
         let p = Path::new("out/proposed.csv");
-        let fit = projection_warning(p, 2_000_000_000_000, Some(76_000_000_000)).unwrap();
+        let fit = projection_warning(p, 2_000_000_000_000, 0, Some(76_000_000_000), ADVICE).unwrap();
         assert!(fit.contains("will not fit") && fit.contains("2000.0 GB") && fit.contains("76.0 GB free"), "{fit}");
-        let large = projection_warning(p, 20_000_000_000, Some(76_000_000_000)).unwrap();
+        assert!(fit.ends_with(ADVICE), "{fit}");
+        let large = projection_warning(p, 20_000_000_000, 0, Some(76_000_000_000), ADVICE).unwrap();
         assert!(large.contains("about 20.0 GB") && !large.contains("not fit"), "{large}");
-        assert!(projection_warning(p, 20_000_000_000, None).unwrap().contains("20.0 GB at this rate"));
-        assert_eq!(projection_warning(p, 280_000_000, Some(76_000_000_000)), None);
+        assert!(projection_warning(p, 20_000_000_000, 0, None, ADVICE).unwrap().contains("20.0 GB at this rate"));
+        assert_eq!(projection_warning(p, 280_000_000, 0, Some(76_000_000_000), ADVICE), None);
+        // four files of 25 GB fit one at a time into 76 GB, not together
+        let four = projection_warning(p, 25_000_000_000, 3, Some(76_000_000_000), ADVICE).unwrap();
+        assert!(
+            four.contains("will not fit") && four.contains("3 file(s) after it") && four.contains("100.0 GB"),
+            "{four}"
+        );
     }
 
     #[test]
-    fn the_watch_projects_once_after_its_first_thousand_rows() {
-        // 500 bytes a row over a billion rows: 500 GB, beyond LARGE_BYTES, whatever the disk
-        let mut watch = SizeWatch::new(Path::new("proposed.csv"), 1_000_000_000);
+    fn the_watch_projects_at_its_checkpoints_until_it_has_warned() {
+        // 500 bytes a row over a billion rows: 500 GB, against 1 TB free: large, and fits
+        let mut watch =
+            SizeWatch::with_free(Path::new("proposed.csv"), true, Some(1_000_000_000_000), 1_000_000_000, 0, ADVICE);
         assert_eq!(watch.row(999, 999 * 500), None, "too early to project");
         let warning = watch.row(1000, 1000 * 500).unwrap();
-        assert!(warning.contains("500.0 GB"), "{warning}");
-        assert_eq!(watch.row(1001, 1001 * 500), None, "once");
+        assert!(warning.contains("500.0 GB") && !warning.contains("not fit"), "{warning}");
+        assert_eq!(watch.row(100_000, 100_000 * 500), None, "once");
+        // ten million rows, at rest first (100 bytes), then moving (2000): 1 GB at 1000 rows is no
+        // news, 20 GB at 100 000 is
+        let mut quiet =
+            SizeWatch::with_free(Path::new("pid.csv"), true, Some(1_000_000_000_000), 10_000_000, 0, ADVICE);
+        assert_eq!(quiet.row(1000, 1000 * 100), None);
+        assert_eq!(quiet.row(99_999, 99_999 * 2000), None, "between checkpoints");
+        let late = quiet.row(100_000, 100_000 * 2000).unwrap();
+        assert!(late.contains("about 20.0 GB") && !late.contains("not fit"), "{late}");
         // a short file is projected at its end, and is no news
-        let mut short = SizeWatch::new(Path::new("pid.csv"), 10);
-        assert_eq!(short.row(10, 1000), None);
+        let mut short = SizeWatch::with_free(Path::new("pid.csv"), true, Some(1), 10, 0, ADVICE);
+        assert!(short.row(10, 1000).unwrap().contains("will not fit"));
+        // /dev/null is not watched
+        let mut null = SizeWatch::with_free(Path::new("/dev/null"), false, Some(1), 10, 0, ADVICE);
+        assert_eq!(null.row(10, 1_000_000), None);
     }
 
     #[test]
@@ -142,9 +205,12 @@ mod tests {
     }
 
     #[test]
-    fn the_filesystem_of_a_folder_that_exists_has_a_size() {
-        let free = free_bytes(Path::new(".")).unwrap();
-        assert!(free > 0, "{free}");
-        assert_eq!(free_bytes(Path::new("/no/such/folder")), None);
+    fn a_regular_file_has_a_filesystem_and_dev_null_is_not_watched() {
+        let file = tempfile::tempfile().unwrap();
+        assert!(free_bytes(&file).is_some());
+        let null = File::options().write(true).open("/dev/null").unwrap();
+        let mut watch = SizeWatch::new(Path::new("/dev/null"), &null, 1000, 0, ADVICE);
+        // a terabyte a row would be a warning for a regular file
+        assert_eq!(watch.row(1000, 1_000_000_000_000_000), None);
     }
 }

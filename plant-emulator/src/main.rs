@@ -140,11 +140,12 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
     let file = ehps_cli::create_output_file(output)?;
+    // a row for t = 0 and one for each command
+    let advice = "stop it (Ctrl-C) and shorten the input or pick another --output";
+    let mut size = SizeWatch::new(output, &file, commands.len() as u64 + 1, 0, advice);
     let mut out = CountingWriter::new(BufWriter::new(file));
     writeln!(out, "t,x,v,p1,p2")?;
-    // a row for t = 0 and one for each command
-    let mut size = SizeWatch::new(output, commands.len() as u64 + 1);
-    let mut bar = common.logged_progress(commands.len() as u64, "simulating");
+    let bar = common.logged_progress(commands.len() as u64, "simulating");
     let started = Instant::now();
     let mut plant = Plant::new(model);
     let mut write_result = Ok(());
@@ -153,7 +154,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
             write_result = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa);
         }
         if let Some(warning) = size.row(i as u64 + 1, out.bytes()) {
-            tracing::warn!("{warning}");
+            bar.warn(&warning);
         }
         if i % 10_000 == 0 {
             bar.set_position(i as u64);

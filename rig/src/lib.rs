@@ -23,11 +23,11 @@ use ehps_cli::{usage, CommonArgs};
 use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
 use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
 use ehps_plant_model::{Model, Plant, PlantParams};
+use ehps_protocol::{AlgorithmId, NodeEvent, NodeState};
+use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 /// From this control time on the demo's max|e| after 2 s counts ([`DemoSummary::steady_samples`]).
 pub use ehps_algorithms::study::STEADY_FROM_S;
-use ehps_protocol::{AlgorithmId, NodeEvent, NodeState};
-use ehps_telemetry::{run_gateway, GatewayConfig, GatewayCounters};
 
 pub mod soak;
 

@@ -55,7 +55,12 @@ fn the_check_itself_finds_a_feature_that_only_the_tests_turn_on() {
     assert_eq!(found.len(), 1, "{found:?}");
     assert!(found[0].starts_with("tokio v1.54.1") && found[0].contains("test-util"), "{found:?}");
     // a crate only the tests use (tempfile) is no difference: the main job does not build it
-    assert!(differences(&workspace, &workspace).is_empty());
+    let same_tokio = feature_sets("tokio v1.54.1|rt,test-util,time\nzenoh v1.10.2|auth_usrpwd\nserde v1.0.230|std\n");
+    assert!(differences(&same_tokio, &workspace).is_empty());
+    // nor is the order of the lines, or a `(*)` after a line cargo tree printed before
+    let reordered =
+        feature_sets("serde v1.0.230|std (*)\nzenoh v1.10.2|auth_usrpwd\ntokio v1.54.1|rt,test-util,time\n");
+    assert!(differences(&reordered, &workspace).is_empty());
 }
 
 #[test]
@@ -63,6 +68,9 @@ fn the_main_job_builds_its_dependencies_with_the_features_the_tests_build_them_w
     let gateway = tree(&["-p", "ehps-gateway", "-e", "normal,build"]);
     assert!(gateway.keys().any(|p| p.starts_with("zenoh ")), "the gateway's tree lists zenoh: {:?}", gateway.keys());
     let workspace = tree(&["--workspace", "-e", "normal,build,dev"]);
+    // the feature that made the difference first, as the tests turn it on
+    let tokio = gateway.iter().find(|(p, _)| p.starts_with("tokio ")).map(|(_, sets)| sets);
+    assert!(tokio.is_some_and(|sets| sets.iter().any(|f| f.split(',').any(|f| f == "test-util"))), "{tokio:?}");
     let found = differences(&gateway, &workspace);
     assert!(
         found.is_empty(),

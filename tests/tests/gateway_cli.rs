@@ -1,5 +1,6 @@
 //! `gateway` as a user runs it with bad usage: each mistake is exit code 2 with a message that
-//! says what to fix, before anything starts.
+//! says what to fix, before anything starts. And the demo's table for a run too short to have
+//! a figure after 2 s.
 #![allow(clippy::unwrap_used)]
 
 use ehps_integration_tests::{assert_usage_error, write_file};

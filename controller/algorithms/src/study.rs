@@ -412,7 +412,7 @@ mod tests {
                 assert_eq!(algorithm, AlgorithmId::Bsmc.name());
                 assert!(t_s < 0.5, "{t_s}");
                 // every row handed out had a finite command; the one that was not is not a row
-                assert_eq!(rows as f64, (t_s / 1e-4).round(), "{rows} rows before t = {t_s}");
+                assert_eq!(rows as f64, (t_s * setup.scenario.rate_hz).round(), "{rows} rows before t = {t_s}");
                 assert!(e.to_string().contains("not finite"), "{e}");
             }
             other => panic!("{other:?}"),

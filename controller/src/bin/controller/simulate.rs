@@ -108,24 +108,27 @@ fn write_row(out: &mut impl Write, row: &study::StudyRow, values: &mut [f64]) ->
     writeln!(out)
 }
 
-/// Runs one algorithm, streaming its CSV; returns its metrics, wall time and plot series.
+/// Runs one algorithm, streaming its CSV (with `files_after` CSVs of the other algorithms to
+/// follow); returns its metrics, wall time and plot series.
 fn run_one(
     common: &CommonArgs,
     algorithm: AlgorithmId,
     setup: &StudySetup,
     dir: &Path,
+    files_after: u64,
 ) -> anyhow::Result<(MetricsJson, Series)> {
     let csv_path = dir.join(format!("{}.csv", algorithm.name()));
     let file = std::fs::File::create(&csv_path).with_context(|| format!("cannot create {}", csv_path.display()))?;
-    let mut csv = CountingWriter::new(BufWriter::new(file));
     let steps = (setup.scenario.duration_s * setup.scenario.rate_hz).round().max(1.0) as usize;
-    let mut size = SizeWatch::new(&csv_path, steps as u64);
+    let advice = "stop it (Ctrl-C) and shorten --duration, lower --rate, run one --algorithm or pick another --out";
+    let mut size = SizeWatch::new(&csv_path, &file, steps as u64, files_after, advice);
+    let mut csv = CountingWriter::new(BufWriter::new(file));
     let mut rows = 0u64;
     let mut points = Decimator::new(steps, 4000);
     let mut values = [0.0; 32];
     let mut header_written = false;
     let mut io_error: Option<std::io::Error> = None;
-    let mut bar = common.logged_progress(100, algorithm.name());
+    let bar = common.logged_progress(100, algorithm.name());
     let started = Instant::now();
     let metrics = study::run(
         algorithm,
@@ -146,7 +149,7 @@ fn run_one(
             }
             rows += 1;
             if let Some(warning) = size.row(rows, csv.bytes()) {
-                tracing::warn!("{warning}");
+                bar.warn(&warning);
             }
             points.push(TrackingPoint { t_s: row.t_s, x_ref_m: row.x_d_m, x_m: row.x_m });
         },
@@ -198,8 +201,8 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let algorithms = args.algorithm.algorithms();
     let mut results = BTreeMap::new();
     let mut series = Vec::new();
-    for &a in &algorithms {
-        let (metrics, s) = run_one(common, a, &setup, &args.out)?;
+    for (i, &a) in algorithms.iter().enumerate() {
+        let (metrics, s) = run_one(common, a, &setup, &args.out, (algorithms.len() - 1 - i) as u64)?;
         results.insert(a.name(), metrics);
         series.push(s);
     }
