@@ -267,6 +267,19 @@ pub fn create_output_file(path: &std::path::Path) -> anyhow::Result<std::fs::Fil
         .map_err(|e| usage(format!("{}: cannot create it: {e} (check the path and its permissions)", path.display())))
 }
 
+/// Where a node's settings came from, for an error about one of them: `node settings: FILE` (or
+/// `the default node settings`) and the options that overrode it (`with --rate 0`).
+pub fn settings_source(file: Option<&std::path::Path>, overrides: &[(&str, Option<String>)]) -> String {
+    let mut source =
+        file.map_or("the default node settings".to_string(), |f| format!("node settings: {}", f.display()));
+    let given: Vec<String> =
+        overrides.iter().filter_map(|(option, value)| value.as_ref().map(|v| format!("{option} {v}"))).collect();
+    if !given.is_empty() {
+        source.push_str(&format!(" with {}", given.join(", ")));
+    }
+    source
+}
+
 /// Reads a file for configuration or input; a missing or unreadable file is a usage error.
 pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).map_err(|e| usage(format!("cannot read {what} {}: {e}", path.display())))
@@ -276,6 +289,16 @@ pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> 
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_settings_error_names_the_file_and_the_options_that_overrode_it() {
+        let file = std::path::Path::new("config/plant-node.toml");
+        assert_eq!(settings_source(Some(file), &[("--rate", None)]), "node settings: config/plant-node.toml");
+        assert_eq!(
+            settings_source(None, &[("--rate", Some("0".into())), ("--duration", Some("5".into()))]),
+            "the default node settings with --rate 0, --duration 5"
+        );
+    }
 
     #[test]
     fn an_output_folder_that_takes_no_file_is_refused_before_the_work() {

@@ -78,7 +78,9 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     if args.drive.sensor_map.is_some() {
         return Err(usage("--sensor-map is for the CANopen rig: add --drive cia402"));
     }
-    let mut node = PlantNode::new(plant, config.clone()).map_err(usage)?;
+    let source =
+        ehps_cli::settings_source(args.node_config.as_deref(), &[("--rate", args.rate.map(|r| r.to_string()))]);
+    let mut node = PlantNode::new(plant, config.clone()).map_err(|e| usage(format!("{e} ({source})")))?;
     tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();

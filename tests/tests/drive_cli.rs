@@ -1,6 +1,7 @@
 //! `--drive`, `--drive-config` and `--sensor-map` of `controller run` and `plant-emulator run`: a
 //! bad map or drive configuration is refused before the bus is opened (exit code 2, a message
-//! naming the problem), as is a combination that does not fit.
+//! naming the problem), as is a combination that does not fit, or a node setting out of range
+//! (whose message says where it came from).
 #![allow(clippy::unwrap_used)]
 
 use ehps_integration_tests::{assert_usage_error, repo_root};
@@ -104,4 +105,23 @@ fn combinations_that_do_not_fit_are_refused() {
         &args(&["run", "--bus", "nosuchcan7", "--sensor-map", &map]),
         "--drive cia402",
     );
+}
+
+/// A node setting out of range names the file it came from, or the option that set it: the
+/// message alone (`rate_hz = 0`) does not say which of the user's files to open.
+#[test]
+fn a_node_setting_out_of_range_names_where_it_came_from() {
+    let dir = tempfile::tempdir().unwrap();
+    let plant = ehps_integration_tests::write_file(dir.path(), "plant-node.toml", "watchdog_periods = 0\n");
+    let args: Vec<String> = ["run", "--bus", "vcan9", "--node-config", &plant].iter().map(|s| s.to_string()).collect();
+    assert_usage_error("plant-emulator", &args, &format!("(node settings: {plant})"));
+    let controller = ehps_integration_tests::write_file(dir.path(), "controller-node.toml", "rate_hz = 0.0\n");
+    let args: Vec<String> = ["run", "--algorithm", "pid", "--bus", "vcan9", "--node-config", &controller]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_usage_error("controller", &args, &format!("rate_hz = 0: must be > 0 (node settings: {controller})"));
+    let args: Vec<String> =
+        ["run", "--algorithm", "pid", "--bus", "vcan9", "--rate", "20000"].iter().map(|s| s.to_string()).collect();
+    assert_usage_error("controller", &args, "(the default node settings with --rate 20000)");
 }

@@ -4,6 +4,7 @@
 use std::path::PathBuf;
 
 use ehps_algorithms::node::{ControllerIo, ControllerNode, ControllerNodeConfig, DriveSpec};
+use ehps_algorithms::ControlError;
 use ehps_cli::{load_or_default, read_input, usage, AlgorithmArg};
 use ehps_plant_model::PlantParams;
 use ehps_protocol::{CanIds, E2eReceiver, FrameClass};
@@ -66,7 +67,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     }
     config.arm |= args.arm;
     config.lockstep |= args.lockstep;
-    let native = ControllerIo::native(&config).map_err(usage)?;
+    let source = ehps_cli::settings_source(
+        args.node_config.as_deref(),
+        &[("--rate", args.rate.map(|r| r.to_string())), ("--duration", args.duration.map(|d| d.to_string()))],
+    );
+    let native = ControllerIo::native(&config).map_err(|e| usage(format!("{e} ({source})")))?;
     let sensors = args.drive.sensor_map(|| Ok(native.sensors))?;
     let drive = args.drive.drive_config()?.map_or(DriveSpec::Native, DriveSpec::Cia402);
     // the map's 29-bit messages reach the node; other extended frames stop in the transport
@@ -81,7 +86,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         scenario.seed,
         io,
     )
-    .map_err(usage)?;
+    .map_err(|e| match e {
+        // the node's own keys: say where their values came from
+        ControlError::InvalidGain { what: "node", .. } => usage(format!("{e} ({source})")),
+        e => usage(e),
+    })?;
     tracing::info!(
         algorithm = algorithm.name(),
         rate_hz = config.rate_hz,
