@@ -78,9 +78,8 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     if args.drive.sensor_map.is_some() {
         return Err(usage("--sensor-map is for the CANopen rig: add --drive cia402"));
     }
-    let source =
-        ehps_cli::settings_source(args.node_config.as_deref(), &[("--rate", args.rate.map(|r| r.to_string()))]);
-    let mut node = PlantNode::new(plant, config.clone()).map_err(|e| usage(format!("{e} ({source})")))?;
+    let mut node =
+        PlantNode::new(plant, config.clone()).map_err(|e| usage(format!("{e} ({})", node_settings_source(args))))?;
     tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();
@@ -112,7 +111,11 @@ fn run_canopen_rig(
     let map = args.drive.sensor_map(|| Ok(ehps_sensor_map::SensorMap::native()))?;
     let emulated = ehps_canopen::drive::EmulatedDrive::new(drive.node_id, drive.velocity_units_per_rad_s)
         .map_err(|e| usage(format!("drive configuration: {e}")))?;
-    let mut node = CanopenRigNode::new(plant, config.clone(), emulated, &map).map_err(usage)?;
+    let mut node = CanopenRigNode::new(plant, config.clone(), emulated, &map).map_err(|e| match e {
+        // the node settings' keys, as for the native node
+        ehps_plant_model::PlantError::InvalidParameter { .. } => usage(format!("{e} ({})", node_settings_source(args))),
+        e => usage(e),
+    })?;
     tracing::info!(rate_hz = config.rate_hz, node_id = drive.node_id, sensors = map.origin(), "CANopen rig emulator");
     let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
     let s = node.stats();
@@ -128,6 +131,11 @@ fn run_canopen_rig(
         node.drive().drive_state()
     );
     Ok(())
+}
+
+/// Where the node's settings came from, for an error about one of them.
+fn node_settings_source(args: &RunArgs) -> String {
+    ehps_cli::settings_source(args.node_config.as_deref(), &[("--rate", args.rate.map(|r| r.to_string()))])
 }
 
 /// Loads plant parameters: defaults, overridden by the TOML file when given.
