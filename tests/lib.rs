@@ -4,8 +4,8 @@
 //! `cargo test --release --workspace` tests what `cargo build --release --workspace --bins --tests`
 //! built (as `tests/run-all` does). Built with `--tests`, they have the dev-dependencies' features
 //! too (tokio's `test-util`, regex-syntax's `unicode`), which add API but change no behaviour here.
-//! The gateway's build has them as well (`workspace-hack/`), so the main job runs the binary that
-//! the tests ran; a plain `cargo build --release -p ehps-control` builds the controller without.
+//! A program built alone has them as well (`workspace-hack/`), so the main job and
+//! `cargo run -p ehps-control` run the binaries that the tests ran.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

@@ -1,8 +1,9 @@
-//! The main job and the tests share one build: every crate in the gateway's tree has the same
-//! features in `cargo run -p ehps-gateway` as in `tests/run-all`'s workspace build with its
-//! dev-dependencies. Without `workspace-hack`, tokio's `test-util` (from the tests) alone rebuilt
-//! tokio and all of zenoh for whichever of the two came second; a new dev-dependency that turns on
-//! another feature of a shared crate makes this test fail and names the crate.
+//! A program built alone and the tests share one build: every crate in the tree of
+//! `cargo run -p ehps-gateway` (the main job), `-p ehps-control` and `-p ehps-plant` is built with
+//! a feature set that `tests/run-all`'s workspace build with its dev-dependencies also builds.
+//! Without `workspace-hack`, tokio's `test-util` (from the tests) alone rebuilt tokio and all of
+//! zenoh for whichever came second; a new dependency that turns on another feature of a shared
+//! crate makes this test fail and names the crate (then run `cargo hakari generate`).
 #![allow(clippy::unwrap_used)]
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -37,10 +38,11 @@ fn tree(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
     feature_sets(&String::from_utf8_lossy(&out.stdout))
 }
 
-/// The packages of `part` whose feature sets differ in `whole`, with both.
+/// The packages of `part` built with a feature set that `whole` does not build, with both: what a
+/// build of `part` alone would compile again after a build of `whole`.
 fn differences(part: &BTreeMap<String, BTreeSet<String>>, whole: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
     part.iter()
-        .filter(|(package, sets)| whole.get(*package) != Some(sets))
+        .filter(|(package, sets)| whole.get(*package).is_none_or(|built| !sets.is_subset(built)))
         .map(|(package, sets)| format!("{package}: {sets:?} here, {:?} in the workspace", whole.get(package)))
         .collect()
 }
@@ -61,21 +63,28 @@ fn the_check_itself_finds_a_feature_that_only_the_tests_turn_on() {
     let reordered =
         feature_sets("serde v1.0.230|std (*)\nzenoh v1.10.2|auth_usrpwd\ntokio v1.54.1|rt,test-util,time\n");
     assert!(differences(&reordered, &workspace).is_empty());
+    // a feature set the workspace builds beside another (for the host) is one a program reuses
+    let both = feature_sets("anyhow v1.0.105|std\nanyhow v1.0.105|default,std\n");
+    assert!(differences(&feature_sets("anyhow v1.0.105|default,std\n"), &both).is_empty());
+    // a crate that the workspace does not build at all is a difference
+    assert_eq!(differences(&feature_sets("zenoh-keyexpr v1.10.2|std\n"), &both).len(), 1);
 }
 
 #[test]
-fn the_main_job_builds_its_dependencies_with_the_features_the_tests_build_them_with() {
-    let gateway = tree(&["-p", "ehps-gateway", "-e", "normal,build"]);
-    assert!(gateway.keys().any(|p| p.starts_with("zenoh ")), "the gateway's tree lists zenoh: {:?}", gateway.keys());
+fn the_programs_build_their_dependencies_with_the_features_the_tests_build_them_with() {
     let workspace = tree(&["--workspace", "-e", "normal,build,dev"]);
-    // the feature that made the difference first, as the tests turn it on
-    let tokio = gateway.iter().find(|(p, _)| p.starts_with("tokio ")).map(|(_, sets)| sets);
-    assert!(tokio.is_some_and(|sets| sets.iter().any(|f| f.split(',').any(|f| f == "test-util"))), "{tokio:?}");
-    let found = differences(&gateway, &workspace);
-    assert!(
-        found.is_empty(),
-        "`cargo run -p ehps-gateway` and tests/run-all would build these with other features, and so \
-         everything above them twice; add the workspace's features to workspace-hack/Cargo.toml:\n{}",
-        found.join("\n")
-    );
+    for program in ["ehps-gateway", "ehps-control", "ehps-plant"] {
+        let alone = tree(&["-p", program, "-e", "normal,build"]);
+        assert!(alone.keys().any(|p| p.starts_with("tokio ")), "{program}'s tree lists tokio: {:?}", alone.keys());
+        // the feature that made the difference first, as the tests turn it on
+        let tokio = alone.iter().find(|(p, _)| p.starts_with("tokio ")).map(|(_, sets)| sets);
+        assert!(tokio.is_some_and(|sets| sets.iter().any(|f| f.split(',').any(|f| f == "test-util"))), "{tokio:?}");
+        let found = differences(&alone, &workspace);
+        assert!(
+            found.is_empty(),
+            "`cargo run -p {program}` after tests/run-all would build these with other features, and so \
+             everything above them twice; run `cargo hakari generate` (workspace-hack/Cargo.toml):\n{}",
+            found.join("\n")
+        );
+    }
 }
