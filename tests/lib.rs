@@ -5,7 +5,7 @@
 //! built (as `tests/run-all` does). Built with `--tests`, they have the dev-dependencies' features
 //! too (tokio's `test-util`, regex-syntax's `unicode`), which add API but change no behaviour here.
 //! A program built alone has them as well (`workspace-hack/`), so the main job and
-//! `cargo run -p ehps-control` run the binaries that the tests ran.
+//! `cargo run --release -p ehps-control` run the binaries that the tests ran.
 
 use std::path::PathBuf;
 use std::process::{Command, Output};

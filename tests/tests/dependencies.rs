@@ -9,7 +9,9 @@
 use std::process::Command;
 
 /// What no sans-IO library may compile, directly or through another crate.
-const IO_CRATES: [&str; 6] = ["tokio", "socketcan", "zenoh", "plotters", "clap", "anyhow"];
+/// (`ehps-workspace-hack` would bring tokio and zenoh's crates: named, so that the message says
+/// why, after a `cargo hakari manage-deps` that added it everywhere.)
+const IO_CRATES: [&str; 7] = ["tokio", "socketcan", "zenoh", "plotters", "clap", "anyhow", "ehps-workspace-hack"];
 
 /// Packages in the normal (non-dev, non-build) dependency tree of `package`, by name.
 fn normal_dependencies(package: &str) -> Vec<String> {

@@ -39,7 +39,10 @@ fn tree(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
 }
 
 /// The packages of `part` built with a feature set that `whole` does not build, with both: what a
-/// build of `part` alone would compile again after a build of `whole`.
+/// build of `part` alone would compile again after a build of `whole`. A hint that names the
+/// features: packages are keyed by name and version, not by host or target, so a set that the
+/// workspace builds only for the host would hide a target build; `tests/run-all`'s build check is
+/// the one that cannot be fooled.
 fn differences(part: &BTreeMap<String, BTreeSet<String>>, whole: &BTreeMap<String, BTreeSet<String>>) -> Vec<String> {
     part.iter()
         .filter(|(package, sets)| whole.get(*package).is_none_or(|built| !sets.is_subset(built)))
