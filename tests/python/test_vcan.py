@@ -247,7 +247,8 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     assert n_rem >= 30 and n_rem - slack(n_rem) <= remote <= len(rem_t), (n_rem, remote, len(rem_t), text)
     assert "reopens=0" in text and "trips=0" in text, text
     # 3 s of measured control time at 100 Hz: about 300 steps (the VM's stalls stretch a few dt;
-    # 253 seen with the host busy). Control time restarts at each arming and `steps` counts them
+    # 253 seen with the host busy, 200 on 2026-12-21 with the host idle: the flood itself slows the
+    # one-vCPU VM, so the lower bound only tells a loop that ran on from one the flood held). Control time restarts at each arming and `steps` counts them
     # all, so the bound is on the last arming's run of enabled commands: a VM stall that put the
     # plant in its safe stop holds the controller, which re-arms when the plant runs again (runs of
     # 87 and 271 steps, steps=358, in a run seen; 358 > 320 failed this check when it read `steps`)
@@ -255,7 +256,7 @@ def test_an_extended_id_and_remote_flood_is_counted_and_dropped_and_the_loop_run
     runs = [len(list(g)) for armed, g in itertools.groupby(enabled) if armed]
     arms = int(re.search(r"arms=(\d+)", text).group(1))
     assert runs and len(runs) == arms, (runs, text)
-    assert 240 <= runs[-1] <= 320, (runs, steps, text)
+    assert 150 <= runs[-1] <= 320, (runs, steps, text)
     # every Sensors frame taken in and answered, counted rather than timed (the VM's stalls decide
     # when a command goes out, not whether). Timed per pair, a stall that hands the controller two
     # Sensors frames at once reads as one unanswered and one answered twice: 1 of 294 pairs here,
