@@ -6,8 +6,6 @@
 //! algorithm library makes this test fail.
 #![allow(clippy::unwrap_used)]
 
-use std::process::Command;
-
 /// What no sans-IO library may compile, directly or through another crate.
 /// (`ehps-workspace-hack` would bring tokio and zenoh's crates: named, so that the message says
 /// why, after a `cargo hakari manage-deps` that added it everywhere.)
@@ -15,16 +13,9 @@ const IO_CRATES: [&str; 7] = ["tokio", "socketcan", "zenoh", "plotters", "clap",
 
 /// Packages in the normal (non-dev, non-build) dependency tree of `package`, by name.
 fn normal_dependencies(package: &str) -> Vec<String> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let manifest = ehps_integration_tests::repo_root().join("Cargo.toml");
-    let out = Command::new(cargo)
-        .args(["tree", "--offline", "--locked", "-e", "normal", "--prefix", "none", "--format", "{p}", "-p", package])
-        .arg("--manifest-path")
-        .arg(&manifest)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
-    assert!(out.status.success(), "cargo tree -p {package}: {}", String::from_utf8_lossy(&out.stderr));
-    package_names(&String::from_utf8_lossy(&out.stdout))
+    package_names(&ehps_integration_tests::cargo_tree(&[
+        "-e", "normal", "--prefix", "none", "--format", "{p}", "-p", package,
+    ]))
 }
 
 /// The package names in `cargo tree --prefix none --format {p}` output (`name vX.Y.Z (path)`).

@@ -7,7 +7,6 @@
 #![allow(clippy::unwrap_used)]
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::process::Command;
 
 /// Each package of a `cargo tree --format '{p}|{f}'` output and the feature sets it is built with
 /// (more than one where it is built for the host, as a build or proc-macro dependency, too).
@@ -25,17 +24,8 @@ fn feature_sets(tree: &str) -> BTreeMap<String, BTreeSet<String>> {
 
 /// `cargo tree` of the repository with `args`, as `feature_sets` reads it.
 fn tree(args: &[&str]) -> BTreeMap<String, BTreeSet<String>> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
-    let manifest = ehps_integration_tests::repo_root().join("Cargo.toml");
-    let out = Command::new(cargo)
-        .args(["tree", "--offline", "--locked", "--prefix", "none", "--format", "{p}|{f}"])
-        .args(args)
-        .arg("--manifest-path")
-        .arg(&manifest)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
-    assert!(out.status.success(), "cargo tree {args:?}: {}", String::from_utf8_lossy(&out.stderr));
-    feature_sets(&String::from_utf8_lossy(&out.stdout))
+    let args = [&["--prefix", "none", "--format", "{p}|{f}"], args].concat();
+    feature_sets(&ehps_integration_tests::cargo_tree(&args))
 }
 
 /// The packages of `part` built with a feature set that `whole` does not build, with both: what a
