@@ -1,4 +1,5 @@
-//! Plant benchmarks: one RK4 step (target ≤ 150 ns) and 20 s of simulated time open loop.
+//! Plant benchmarks: one RK4 step (target ≤ 150 ns), 20 s of simulated time open loop, and the
+//! latency of the libm and divider operations whose chains bound the step.
 //! `cargo bench -p ehps-plant --bench plant`
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
@@ -24,6 +25,43 @@ fn bench_step(c: &mut Criterion) {
     });
 }
 
+/// The latency floor under the step: a chain of 100 dependent libm `tanh`, `sqrt` or divisions
+/// (each after an add, as in the model), per operation. The step's friction chain runs four
+/// dependent tanh calls, its orifices four sqrt → sqrt → division chains, one per RK4 stage.
+fn bench_latency_floor(c: &mut Criterion) {
+    const CHAIN: usize = 100;
+    let mut group = c.benchmark_group("floor");
+    group.throughput(criterion::Throughput::Elements(CHAIN as u64));
+    group.bench_function("tanh_chain", |b| {
+        b.iter(|| {
+            let mut x = black_box(0.3f64);
+            for _ in 0..CHAIN {
+                x = (x + 0.01).tanh();
+            }
+            x
+        })
+    });
+    group.bench_function("sqrt_chain", |b| {
+        b.iter(|| {
+            let mut x = black_box(2.0f64);
+            for _ in 0..CHAIN {
+                x = (x + 1.0).sqrt();
+            }
+            x
+        })
+    });
+    group.bench_function("div_chain", |b| {
+        b.iter(|| {
+            let mut x = black_box(2.0f64);
+            for _ in 0..CHAIN {
+                x = 3.0 / (x + 1.0);
+            }
+            x
+        })
+    });
+    group.finish();
+}
+
 fn bench_open_loop_20s(c: &mut Criterion) {
     let steps = (20.0 / DEFAULT_STEP_S) as usize;
     let commands: Vec<f64> =
@@ -42,5 +80,5 @@ fn bench_open_loop_20s(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, bench_step, bench_open_loop_20s);
+criterion_group!(benches, bench_step, bench_open_loop_20s, bench_latency_floor);
 criterion_main!(benches);

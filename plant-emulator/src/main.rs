@@ -2,6 +2,7 @@
 //! command table; `run` puts it on a CAN bus as the node the controller talks to.
 
 use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -158,10 +159,12 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     let bar = common.logged_progress(commands.len() as u64, "simulating");
     let started = Instant::now();
     let mut plant = Plant::new(model);
-    let mut write_result = Ok(());
+    let mut write_error = None;
     let run = run_open_loop(&mut plant, &commands, f_ext_n, DEFAULT_STEP_S, |i, t, s| {
-        if write_result.is_ok() {
-            write_result = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa);
+        if let Err(e) = writeln!(out, "{t:.4},{},{},{},{}", s.x_m, s.v_m_s, s.p1_pa, s.p2_pa) {
+            // a full disk: stop here, not at the end of the input
+            write_error = Some((e, t));
+            return ControlFlow::Break(());
         }
         if let Some(warning) = size.row(i as u64 + 1, out.bytes()) {
             bar.warn(&warning);
@@ -169,9 +172,14 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
         if i % 10_000 == 0 {
             bar.set_position(i as u64);
         }
+        ControlFlow::Continue(())
     });
     bar.finish_and_clear();
-    write_result.and_then(|()| out.flush()).with_context(|| format!("cannot write {}", output.display()))?;
+    if let Some((e, t_s)) = write_error {
+        return Err(e)
+            .with_context(|| format!("cannot write {} (the run stopped there, at t = {t_s:.4} s)", output.display()));
+    }
+    out.flush().with_context(|| format!("cannot write {}", output.display()))?;
     // the rows up to the divergence are written: they show how it set in
     run.map_err(|e| usage(format!("{e}. {} holds the rows before it", output.display())))?;
     let s = plant.state();

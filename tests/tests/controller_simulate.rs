@@ -179,3 +179,24 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
         assert!(o.status.code() == Some(2) && stderr.contains(needle), "RUST_LOG={rust_log:?}: {stderr}");
     }
 }
+
+/// A CSV that cannot be written (here `/dev/full`, a disk with no space left) stops a day-long
+/// run at once, with exit 1 and a message that says where, instead of simulating the rest of the
+/// day for nothing.
+#[test]
+fn a_full_disk_stops_the_run_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("study");
+    std::fs::create_dir(&out).unwrap();
+    std::os::unix::fs::symlink("/dev/full", out.join("proposed.csv")).unwrap();
+    let args = ["simulate", "--algorithm", "proposed", "--duration", "86400", "--out", out.to_str().unwrap()];
+    let o = run("controller", &args);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("cannot write") && stderr.contains("No space left on device"), "{stderr}");
+    let t_s: f64 =
+        stderr.split("stopped there, at t = ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    // the first buffer of rows that does not fit ends it: well inside the first second of the day
+    assert!(t_s < 1.0, "stopped at t = {t_s} s: {stderr}");
+    assert!(!out.join("metrics.json").exists(), "no metrics for a run that did not finish");
+}

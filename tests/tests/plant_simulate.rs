@@ -75,3 +75,20 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
         assert_usage_error("plant-emulator", &args, needle);
     }
 }
+
+/// An output that cannot be written (`/dev/full`) stops the run at the first rows that do not
+/// fit, with exit 1 and the time, not after the whole input.
+#[test]
+fn a_full_disk_stops_the_run_at_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("u.csv");
+    let rows: String = (0..100_000).map(|i| format!("{},1\n", i as f64 * 1e-4)).collect();
+    std::fs::write(&input, "t,u\n".to_string() + &rows).unwrap();
+    let o = run("plant-emulator", &["simulate", "--input", input.to_str().unwrap(), "--output", "/dev/full"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("cannot write /dev/full") && stderr.contains("No space left on device"), "{stderr}");
+    let t_s: f64 =
+        stderr.split("stopped there, at t = ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    assert!(t_s < 1.0, "stopped at t = {t_s} s of 10 s: {stderr}");
+}

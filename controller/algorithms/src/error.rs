@@ -39,6 +39,13 @@ pub enum ControlError {
         /// Control time of the step, s.
         t_s: f64,
     },
+    /// The row callback of [`crate::study::run_until`] stopped the run: the caller's own error
+    /// (a file that cannot be written), which the caller reports.
+    #[error("the run was stopped by its caller at t = {t_s:.4} s")]
+    Stopped {
+        /// Control time of the last row handed out, s.
+        t_s: f64,
+    },
 }
 
 /// Fails with [`ControlError::InvalidGain`] for the first value that is not finite and > 0.

@@ -4,6 +4,8 @@
 //! RMS and max errors, and for a reference of steps the overshoot and settling time of each.
 //! No bus in between, no clock read: the binary measures wall time.
 
+use std::ops::ControlFlow;
+
 use ehps_plant_model::{Model, Plant, PlantParams, PlantState, SensorModel, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
@@ -314,6 +316,26 @@ pub fn run(
     algorithm: AlgorithmId,
     setup: &StudySetup,
     mut on_row: impl FnMut(&StudyRow),
+    on_progress: impl FnMut(f64),
+) -> Result<Metrics, ControlError> {
+    run_until(
+        algorithm,
+        setup,
+        |row| {
+            on_row(row);
+            ControlFlow::Continue(())
+        },
+        on_progress,
+    )
+}
+
+/// [`run`], with a row callback that can stop the run: [`ControlFlow::Break`] ends it at that
+/// row with [`ControlError::Stopped`]. Why: a caller that writes the rows and meets a write
+/// error (a full disk) should not run the rest of a day-long scenario for nothing.
+pub fn run_until(
+    algorithm: AlgorithmId,
+    setup: &StudySetup,
+    mut on_row: impl FnMut(&StudyRow) -> ControlFlow<()>,
     mut on_progress: impl FnMut(f64),
 ) -> Result<Metrics, ControlError> {
     let scenario = &setup.scenario;
@@ -339,7 +361,9 @@ pub fn run(
         let e = reference.x_m - truth.x_m;
         acc.add(t, e, u, dt);
         step_acc.add(t, reference.x_m, truth.x_m);
-        on_row(&StudyRow { t_s: t, x_d_m: reference.x_m, x_m: truth.x_m, e_m: e, u_v: u, output });
+        if on_row(&StudyRow { t_s: t, x_d_m: reference.x_m, x_m: truth.x_m, e_m: e, u_v: u, output }).is_break() {
+            return Err(ControlError::Stopped { t_s: t });
+        }
         plant.advance(t, u);
         let state = plant.state();
         if !state.is_finite() {
@@ -396,6 +420,35 @@ mod tests {
         }
         setup.plant = PlantParams::default();
         assert!(run(AlgorithmId::Pid, &setup, |_| {}, |_| {}).is_ok());
+    }
+
+    /// A row callback that breaks ends the run at that row: no row after it, and the error says
+    /// when. Without the check the run would go on to its 20 s.
+    #[test]
+    fn a_row_callback_that_breaks_stops_the_run_there() {
+        let setup = StudySetup::paper();
+        let mut rows = 0u32;
+        let stop_at = 250;
+        let result = run_until(
+            AlgorithmId::Pid,
+            &setup,
+            |_| {
+                rows += 1;
+                if rows == stop_at {
+                    ControlFlow::Break(())
+                } else {
+                    ControlFlow::Continue(())
+                }
+            },
+            |_| {},
+        );
+        match result {
+            Err(ControlError::Stopped { t_s }) => {
+                assert_eq!(rows, stop_at, "no row after the break");
+                assert_eq!((t_s * setup.scenario.rate_hz).round() as u32, stop_at - 1, "{t_s}");
+            }
+            other => panic!("{other:?}"),
+        }
     }
 
     /// Gains that are finite but absurd (K_s = 1e308) overflow the force demand to ±∞, and its

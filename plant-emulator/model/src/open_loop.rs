@@ -1,6 +1,8 @@
 //! The open-loop run of `plant-emulator simulate`: the `t,u` input table parsed from text and the
 //! run over it. Reading and writing files is the binary's business.
 
+use std::ops::ControlFlow;
+
 use crate::{Plant, PlantError, PlantState};
 
 /// Parses the `t,u` CSV (s, V): header `t,u`, one row per step of `h_s`, t = 0, h, 2h, …
@@ -41,22 +43,28 @@ pub fn parse_input_csv(text: &str, h_s: f64) -> Result<Vec<f64>, PlantError> {
 
 /// Runs the plant over `commands` (one per step, saturated by the plant) with a constant external
 /// load. Calls `on_step(i, t, state)` for the initial state (i = 0) and after every step; stops
-/// at the first state that is not finite ([`PlantError::Diverged`], not passed to `on_step`).
+/// at the first state that is not finite ([`PlantError::Diverged`], not passed to `on_step`), or
+/// with `Ok` where `on_step` breaks (the caller's own error, such as a file it cannot write: why
+/// run the rest of the input for nothing).
 pub fn run_open_loop(
     plant: &mut Plant,
     commands: &[f64],
     f_ext_n: f64,
     h_s: f64,
-    mut on_step: impl FnMut(usize, f64, &PlantState),
+    mut on_step: impl FnMut(usize, f64, &PlantState) -> ControlFlow<()>,
 ) -> Result<(), PlantError> {
-    on_step(0, 0.0, &plant.state());
+    if on_step(0, 0.0, &plant.state()).is_break() {
+        return Ok(());
+    }
     for (i, &u) in commands.iter().enumerate() {
         let state = plant.step(u, f_ext_n, h_s);
         let t_s = (i + 1) as f64 * h_s;
         if !state.is_finite() {
             return Err(PlantError::Diverged { t_s, state });
         }
-        on_step(i + 1, t_s, &state);
+        if on_step(i + 1, t_s, &state).is_break() {
+            return Ok(());
+        }
     }
     Ok(())
 }
@@ -94,12 +102,31 @@ mod tests {
         let model = Model::new(PlantParams { beta_e_pa: 1.0e15, ..PlantParams::default() }).unwrap();
         let mut plant = Plant::new(model);
         let mut seen = Vec::new();
-        let e = run_open_loop(&mut plant, &[10.0; 2000], 0.0, 1e-4, |i, _, s| seen.push((i, *s))).unwrap_err();
+        let e = run_open_loop(&mut plant, &[10.0; 2000], 0.0, 1e-4, |i, _, s| {
+            seen.push((i, *s));
+            ControlFlow::Continue(())
+        })
+        .unwrap_err();
         let PlantError::Diverged { t_s, state } = e.clone() else { panic!("{e:?}") };
         assert!(!state.is_finite() && seen.iter().all(|(_, s)| s.is_finite()), "{e}");
         assert!((t_s - seen.len() as f64 * 1e-4).abs() < 1e-9 && seen.len() < 2000, "{t_s} {}", seen.len());
         assert!(e.to_string().contains("beta_e in Pa"), "{e}");
         let mut nominal = Plant::new(Model::new(PlantParams::default()).unwrap());
-        assert_eq!(run_open_loop(&mut nominal, &[10.0; 2000], 0.0, 1e-4, |_, _, _| {}), Ok(()));
+        assert_eq!(run_open_loop(&mut nominal, &[10.0; 2000], 0.0, 1e-4, |_, _, _| ControlFlow::Continue(())), Ok(()));
+    }
+
+    /// A caller that breaks (its file cannot be written) ends the run at that step.
+    #[test]
+    fn a_step_callback_that_breaks_ends_the_run_there() {
+        use crate::{Model, PlantParams};
+        let mut plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+        let mut last = 0;
+        let flow = |i: usize| if i == 7 { ControlFlow::Break(()) } else { ControlFlow::Continue(()) };
+        let run = run_open_loop(&mut plant, &[1.0; 2000], 0.0, 1e-4, |i, _, _| {
+            last = i;
+            flow(i)
+        });
+        assert_eq!((run, last), (Ok(()), 7));
+        assert!((plant.time_s() - 7e-4).abs() < 1e-12, "{}", plant.time_s());
     }
 }

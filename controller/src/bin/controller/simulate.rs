@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::io::{BufWriter, Write};
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -127,16 +128,13 @@ fn run_one(
     let mut points = Decimator::new(steps, 4000);
     let mut values = [0.0; 32];
     let mut header_written = false;
-    let mut io_error: Option<std::io::Error> = None;
+    let mut io_error: Option<(std::io::Error, f64)> = None;
     let bar = common.logged_progress(100, algorithm.name());
     let started = Instant::now();
-    let metrics = study::run(
+    let run = study::run_until(
         algorithm,
         setup,
         |row| {
-            if io_error.is_some() {
-                return;
-            }
             let result = (|| {
                 if !header_written {
                     header_written = true;
@@ -145,22 +143,27 @@ fn run_one(
                 write_row(&mut csv, row, &mut values)
             })();
             if let Err(e) = result {
-                io_error = Some(e);
+                // a full disk: stop here, not at the end of the scenario
+                io_error = Some((e, row.t_s));
+                return ControlFlow::Break(());
             }
             rows += 1;
             if let Some(warning) = size.row(rows, csv.bytes()) {
                 bar.warn(&warning);
             }
             points.push(TrackingPoint { t_s: row.t_s, x_ref_m: row.x_d_m, x_m: row.x_m });
+            ControlFlow::Continue(())
         },
         |fraction| bar.set_position((fraction * 100.0) as u64),
-    )
-    .map_err(usage)?;
+    );
     let wall_time_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
-    if let Some(e) = io_error {
-        return Err(e).with_context(|| format!("cannot write {}", csv_path.display()));
+    if let Some((e, t_s)) = io_error {
+        return Err(e).with_context(|| {
+            format!("cannot write {} (the run stopped there, at t = {t_s:.4} s)", csv_path.display())
+        });
     }
+    let metrics = run.map_err(usage)?;
     csv.flush().with_context(|| format!("cannot write {}", csv_path.display()))?;
     tracing::info!(algorithm = algorithm.name(), wall_time_s, "wrote {}", csv_path.display());
     Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points: points.points }))
