@@ -26,6 +26,10 @@ struct Outcome {
     max_error_m: f64,
     caught_up: u64,
     skipped: u64,
+    /// Largest change of the command after 2 s from one step to the next, V: at a step that
+    /// covers lost frames or the one after it, and at the others.
+    max_du_at_gaps_v: f64,
+    max_du_elsewhere_v: f64,
 }
 
 fn run_with_a_stalling_plant(late_one_in: u32, catch_up_periods: u32) -> Outcome {
@@ -48,7 +52,8 @@ fn run_with_a_stalling_plant(late_one_in: u32, catch_up_periods: u32) -> Outcome
     // commands reach the plant 50 µs after the frame they answer
     let mut to_plant: Vec<(u64, CanFrame)> = Vec::new();
     let (mut lateness_us, mut deadline_seen) = (0u64, None);
-    let (mut control_time_s, mut max_error_m) = (0.0f64, 0.0f64);
+    let mut max_error_m = 0.0f64;
+    let (mut before, mut max_du): (Option<(f64, f64)>, [f64; 2]) = (None, [0.0; 2]);
     let mut now_us = 0u64;
     while !ctrl.finished() {
         assert!(now_us < 8_000_000, "the controller's 6 s took more than 8 s of the clock");
@@ -76,10 +81,17 @@ fn run_with_a_stalling_plant(late_one_in: u32, catch_up_periods: u32) -> Outcome
         }
         while let Some(event) = ctrl.poll_event() {
             if let NodeEvent::Step(step) = event {
-                control_time_s = step.t_s + step.dt_s;
+                let u = step.output.u_v();
                 if step.t_s >= 2.0 {
                     max_error_m = max_error_m.max(step.output.error_m().abs());
+                    let gap = |dt_s: f64| dt_s > 1.5e-3;
+                    if let Some((u_before, dt_before)) = before {
+                        let du = f64::abs(u - u_before);
+                        let max = if gap(step.dt_s) || gap(dt_before) { &mut max_du[0] } else { &mut max_du[1] };
+                        *max = max.max(du);
+                    }
                 }
+                before = Some((u, step.dt_s));
             }
         }
         while plant.poll_event().is_some() {}
@@ -88,7 +100,15 @@ fn run_with_a_stalling_plant(late_one_in: u32, catch_up_periods: u32) -> Outcome
     let (s, c) = (plant.stats(), ctrl.stats());
     assert_eq!((c.timeouts, c.trips, s.safe_stops), (0, 0, 0), "{c:?} {s:?}");
     let plant_s = plant.plant().time_s();
-    Outcome { control_s: control_time_s, plant_s, max_error_m, caught_up: s.caught_up, skipped: s.skipped }
+    Outcome {
+        control_s: ctrl.control_time_s(),
+        plant_s,
+        max_error_m,
+        caught_up: s.caught_up,
+        skipped: s.skipped,
+        max_du_at_gaps_v: max_du[0],
+        max_du_elsewhere_v: max_du[1],
+    }
 }
 
 #[test]
@@ -99,12 +119,15 @@ fn a_stalling_plant_emulator_loses_frames_and_keeps_the_controllers_time() {
     let skipping = run_with_a_stalling_plant(5, 0);
     for (name, o) in [("calm", &calm), ("2 caught up", &caught_up), ("1 (default)", &default), ("0", &skipping)] {
         eprintln!(
-            "{name}: control {:.4} s, plant {:.4} s, max|e| after 2 s {:.3} mm, {} caught up, {} skipped",
+            "{name}: control {:.4} s, plant {:.4} s, max|e| after 2 s {:.3} mm, {} caught up, {} skipped, \
+             largest command step {:.2} V at gaps, {:.2} V elsewhere",
             o.control_s,
             o.plant_s,
             o.max_error_m * 1e3,
             o.caught_up,
-            o.skipped
+            o.skipped,
+            o.max_du_at_gaps_v,
+            o.max_du_elsewhere_v
         );
     }
     assert_eq!((calm.caught_up, calm.skipped), (0, 0));
@@ -123,5 +146,13 @@ fn a_stalling_plant_emulator_loses_frames_and_keeps_the_controllers_time() {
     // the offline 1 kHz bound of the nominal case, as without stalls, where the clocks agree
     for o in [&calm, &caught_up, &default] {
         assert!(o.max_error_m < 0.5e-3, "{o:?}");
+    }
+    // Lost frames do not kick the command: with the reference read at each sample's own time the
+    // largest step from one command to the next is 1.3 V at a gap (0.6 V calm). Read a period
+    // after the last sample, as before 2026-12-21, it lagged the piston by the lost periods'
+    // motion, the shaper took that for a jump, and the command stepped by 5.3–5.9 V there.
+    assert_eq!(calm.max_du_at_gaps_v, 0.0, "{calm:?}");
+    for o in [&caught_up, &default] {
+        assert!(o.max_du_at_gaps_v < 2.0 && o.max_du_elsewhere_v < 2.0, "{o:?}");
     }
 }

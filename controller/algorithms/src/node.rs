@@ -146,7 +146,12 @@ pub struct ControllerStats {
 /// output with its internals.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlStep {
-    /// Control time at the start of the step (since arming), s.
+    /// The time of this step's sample since arming, s: the last used sample's plus `dt_s` (0 for
+    /// the first step after arming). The reference is read at this instant. Why not the control
+    /// time before the step: after lost frames the sample is `dt_s` after the last one, not a
+    /// period, and a reference read a period after it lagged the piston by the lost periods'
+    /// motion, which the shaper took for a jump (measured: the proposed controller's command
+    /// stepped by up to 5.9 V at and after each gap, 1.3 V now; `tests/tests/stalled_plant.rs`).
     pub t_s: f64,
     /// The interval the step covered, s.
     pub dt_s: f64,
@@ -371,7 +376,8 @@ impl ControllerNode {
         self.events.dropped()
     }
 
-    /// Control time since arming, s.
+    /// Control time since arming, s: the intervals of the steps taken, the first one's a period
+    /// (so a period after the last step's sample).
     pub fn control_time_s(&self) -> f64 {
         self.control_time_us as f64 * 1e-6
     }
@@ -553,7 +559,9 @@ impl ControllerNode {
     }
 
     fn control_step(&mut self, now_us: u64, sensors: Sensors, dt_us: u64, out: &mut Vec<CanFrame>) {
-        let t_s = self.control_time_s();
+        // the sample's own time: the first step's interval is the period (start_armed), so this
+        // is 0 for it and the last sample's time plus `dt_us` after it
+        let t_s = (self.control_time_us + dt_us).saturating_sub(self.period_us) as f64 * 1e-6;
         let dt_s = dt_us as f64 * 1e-6;
         let scenario = self.reference.at(t_s);
         let reference = self.soft_start.map_or(scenario, |soft| soft.at(t_s, scenario));
@@ -1098,7 +1106,15 @@ mod tests {
         let _lost = sensors(&mut tx, 0.25);
         l.on_frame(1, &sensors(&mut tx, 0.25), &mut out);
         assert_eq!(l.last_step().unwrap().dt_s, 2e-3, "lock-step: the period times one plus the frame lost");
+        // the sample two periods after the first, where the reference is read (it was read one
+        // period after, as if no frame had been lost)
+        assert!((l.last_step().unwrap().t_s - 2e-3).abs() < 1e-12, "{}", l.last_step().unwrap().t_s);
         assert!((l.control_time_s() - 3e-3).abs() < 1e-12);
+        let _lost = sensors(&mut tx, 0.25);
+        let _lost = sensors(&mut tx, 0.25);
+        l.on_frame(2, &sensors(&mut tx, 0.25), &mut out);
+        l.on_frame(3, &sensors(&mut tx, 0.25), &mut out);
+        assert!((l.last_step().unwrap().t_s - 6e-3).abs() < 1e-12, "2 ms, 3 lost: 5 ms, then 6 ms");
     }
 
     #[test]
