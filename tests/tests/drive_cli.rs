@@ -124,4 +124,19 @@ fn a_node_setting_out_of_range_names_where_it_came_from() {
     let args: Vec<String> =
         ["run", "--algorithm", "pid", "--bus", "vcan9", "--rate", "20000"].iter().map(|s| s.to_string()).collect();
     assert_usage_error("controller", &args, "(the default node settings with --rate 20000)");
+    // the node file's tables too: [ids], [e2e] and [safety] (ControlError::NodeSettings)
+    for (name, text, needle) in [
+        ("ids.toml", "[ids]\nstatus_controller = 0x100\nrig_command = 0x100\n", "[ids] CAN ID 0x100"),
+        ("e2e.toml", "[e2e]\nmax_delta_counter = 0\n", "e2e.max_delta_counter = 0"),
+        ("stroke.toml", "[safety]\nstroke_min_m = 0.4\nstroke_max_m = 0.3\n", "[safety] stroke_min_m = 0.4"),
+        ("span.toml", "[safety]\nstroke_min_m = 0.2\n", "outside the [safety] stroke limits"),
+    ] {
+        let file = ehps_integration_tests::write_file(dir.path(), name, text);
+        let args: Vec<String> = ["run", "--algorithm", "pid", "--bus", "vcan9", "--node-config", &file]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_usage_error("controller", &args, needle);
+        assert_usage_error("controller", &args, &format!("(node settings: {file})"));
+    }
 }

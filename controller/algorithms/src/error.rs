@@ -21,6 +21,12 @@ pub enum ControlError {
     /// A configuration file did not parse; the text is the parser's, naming key and position.
     #[error("{0}")]
     Config(String),
+    /// A key of the controller node's own settings (the node file's top-level keys, `[ids]`,
+    /// `[e2e]`, `[safety]`) is unusable, alone or with the reference or the drive; the text names
+    /// the key. Apart from [`Self::Config`] so that a caller can say where the settings came from
+    /// (a file, the defaults, options that overrode them).
+    #[error("{0}")]
+    NodeSettings(String),
     /// A robustness sweep's specification, draw, shard or merge is unusable; the text names the
     /// case or section and the key (`case \`load+2kN\`: plant: unknown field \`F_exx\``).
     #[error("sweep: {0}")]

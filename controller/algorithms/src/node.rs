@@ -117,7 +117,7 @@ impl ControllerIo {
             .map_err(|e| match e {
                 // the node configuration's key, not the map's table, which the user never wrote
                 ehps_sensor_map::SensorMapError::BadMaxDeltaCounter { value, .. } => {
-                    ControlError::Config(format!("e2e.max_delta_counter = {value} is outside 1..=15"))
+                    ControlError::NodeSettings(format!("e2e.max_delta_counter = {value} is outside 1..=15"))
                 }
                 e => ControlError::Config(e.to_string()),
             })?;
@@ -297,8 +297,8 @@ impl ControllerNode {
         if let Some(d) = config.duration_s {
             crate::error::require_positive("node", &[("duration_s", d)])?;
         }
-        config.ids.validate().map_err(|e| ControlError::Config(e.to_string()))?;
-        config.e2e.validate().map_err(|e| ControlError::Config(e.to_string()))?;
+        config.ids.validate().map_err(|e| ControlError::NodeSettings(format!("[ids] {e}")))?;
+        config.e2e.validate().map_err(|e| ControlError::NodeSettings(format!("[e2e] {e}")))?;
         reference.check_loaded()?;
         config.safety.validate()?;
         let (lo, hi) = reference.span();
@@ -812,7 +812,7 @@ fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> 
     ];
     for (name, id) in native {
         if canopen.contains(&u32::from(id)) {
-            return Err(ControlError::Config(format!(
+            return Err(ControlError::NodeSettings(format!(
                 "[ids] {name} = 0x{id:03X} is a CANopen identifier of drive node {} or master node {}: \
                  move it in [ids] or choose other node ids in the drive configuration",
                 drive.node_id, drive.master_node_id

@@ -102,20 +102,20 @@ impl SafetyConfig {
             && self.stroke_min_m >= 0.0
             && self.stroke_min_m < self.stroke_max_m;
         if !stroke_ok {
-            return Err(ControlError::Config(format!(
+            return Err(ControlError::NodeSettings(format!(
                 "[safety] stroke_min_m = {} and stroke_max_m = {} must satisfy 0 <= min < max",
                 self.stroke_min_m, self.stroke_max_m
             )));
         }
         let speed_signal_max = ehps_protocol::spec::SPEED.max;
         if self.speed_max_rad_s > speed_signal_max {
-            return Err(ControlError::Config(format!(
+            return Err(ControlError::NodeSettings(format!(
                 "[safety] speed_max_rad_s = {} exceeds what PumpCommand carries ({speed_signal_max} rad/s)",
                 self.speed_max_rad_s
             )));
         }
         if !(self.position_tolerance_m.is_finite() && self.position_tolerance_m >= 0.0) {
-            return Err(ControlError::Config(format!(
+            return Err(ControlError::NodeSettings(format!(
                 "[safety] position_tolerance_m = {} must be >= 0",
                 self.position_tolerance_m
             )));
@@ -126,7 +126,7 @@ impl SafetyConfig {
             ("arm_after_frames", self.arm_after_frames),
         ] {
             if value == 0 {
-                return Err(ControlError::Config(format!("[safety] {name} must be >= 1")));
+                return Err(ControlError::NodeSettings(format!("[safety] {name} must be >= 1")));
             }
         }
         Ok(())
@@ -135,7 +135,7 @@ impl SafetyConfig {
     /// A reference that leaves the stroke soft limits is a configuration error: it would trip.
     pub fn check_reference_span(&self, lo_m: f64, hi_m: f64) -> Result<(), ControlError> {
         if lo_m < self.stroke_min_m || hi_m > self.stroke_max_m {
-            return Err(ControlError::Config(format!(
+            return Err(ControlError::NodeSettings(format!(
                 "the reference spans [{lo_m}, {hi_m}] m, outside the [safety] stroke limits [{}, {}] m",
                 self.stroke_min_m, self.stroke_max_m
             )));

@@ -87,11 +87,12 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         io,
     )
     .map_err(|e| match e {
-        // the node's own keys and its [safety] table: say where their values came from (the
-        // Config errors here are also the drive's and lock-step's, which no file of settings holds)
-        ControlError::InvalidGain { what: "node" | "safety", .. } => usage(format!("{e} ({source})")),
-        // safety.rs writes its table's name before each of its own configuration errors
-        ControlError::Config(ref m) if m.starts_with("[safety]") => usage(format!("{e} ({source})")),
+        // the node's own keys, [ids], [e2e] and [safety]: say where their values came from (the
+        // Config errors here are the drive's, the sensor map's and lock-step's, which no file of
+        // node settings holds)
+        ControlError::InvalidGain { what: "node" | "safety", .. } | ControlError::NodeSettings(_) => {
+            usage(format!("{e} ({source})"))
+        }
         e => usage(e),
     })?;
     tracing::info!(
