@@ -220,12 +220,19 @@ pub const MAX_DURATION_S: f64 = 1.0e9;
 /// Checks a `--duration` of seconds: in (0, [`MAX_DURATION_S`]], or a usage error that gives the
 /// range and ends with `hint` (what else the user can do, or empty).
 pub fn check_duration(duration_s: f64, hint: &str) -> anyhow::Result<()> {
-    if duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S {
+    check_duration_up_to(duration_s, MAX_DURATION_S, hint)
+}
+
+/// [`check_duration`] with another bound, `max_s` (a simulation's day): in (0, `max_s`].
+pub fn check_duration_up_to(duration_s: f64, max_s: f64, hint: &str) -> anyhow::Result<()> {
+    use ehps_protocol::number::Readable;
+    if duration_s.is_finite() && duration_s > 0.0 && duration_s <= max_s {
         Ok(())
     } else {
         Err(usage(format!(
-            "--duration {} must be a number of seconds in (0, {MAX_DURATION_S:e}]{hint}",
-            ehps_protocol::number::Readable(duration_s)
+            "--duration {} must be a number of seconds in (0, {}]{hint}",
+            Readable(duration_s),
+            Readable(max_s)
         )))
     }
 }
@@ -332,5 +339,8 @@ mod tests {
             assert!(e.chain().any(|c| c.downcast_ref::<UsageError>().is_some()), "{e}");
             assert!(e.to_string().starts_with("--duration") && e.to_string().ends_with("(or leave it out)"), "{e}");
         }
+        assert!(check_duration_up_to(86_400.0, 86_400.0, "").is_ok());
+        let Err(e) = check_duration_up_to(86_401.0, 86_400.0, "") else { panic!("a day and a second accepted") };
+        assert_eq!(e.to_string(), "--duration 86401 must be a number of seconds in (0, 86400]");
     }
 }

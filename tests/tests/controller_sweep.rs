@@ -198,7 +198,8 @@ fn bad_specs_and_arguments_exit_2_naming_the_problem() {
     for (extra, needle) in [
         (vec!["--shard", "3/2"], "K/N"),
         (vec!["--threads", "0"], "--threads"),
-        (vec!["--duration=-1"], "duration"),
+        (vec!["--duration=-1"], "--duration -1 must be a number of seconds in (0, 86400]"),
+        (vec!["--duration", "1e6"], "--duration 1000000 must be a number of seconds in (0, 86400]"),
         (vec!["--monte-carlo", "0"], "monte-carlo"),
     ] {
         let mut args: Vec<String> = ["sweep", "--spec", &good, "--out", &out].iter().map(|s| s.to_string()).collect();

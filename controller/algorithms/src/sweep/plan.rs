@@ -9,6 +9,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use ehps_protocol::number::Readable;
 use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
 
@@ -16,6 +17,7 @@ use super::montecarlo::MonteCarlo;
 use super::spec::{plant_defaults, scenario_from, CaseKind, Files, ResolvedCase, SweepSpec};
 use super::{fingerprint, sweep_error, MONTE_CARLO};
 use crate::algorithms::ControllerConfig;
+use crate::scenario::MAX_DURATION_S;
 use crate::study::StudySetup;
 use crate::ControlError;
 
@@ -165,8 +167,14 @@ impl SweepPlan {
             return Err(sweep_error("no algorithm to run"));
         }
         if let Some(d) = options.duration_s {
-            if !(d.is_finite() && d > 0.0) {
-                return Err(sweep_error(format!("--duration {}: must be > 0", ehps_protocol::number::Readable(d))));
+            // the option's message, as `controller simulate` words it (a run's duration has the
+            // scenario's bound, a day)
+            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+                return Err(sweep_error(format!(
+                    "--duration {} must be a number of seconds in (0, {}]",
+                    Readable(d),
+                    Readable(MAX_DURATION_S)
+                )));
             }
         }
         options.controllers.validate()?;

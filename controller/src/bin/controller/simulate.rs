@@ -78,12 +78,7 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     let mut scenario = load_scenario(args.scenario.as_deref())?;
     if let Some(d) = args.duration {
         // named as the option, not as the scenario key it overrides
-        if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
-            return Err(usage(format!(
-                "--duration {} must be a number of seconds in (0, {MAX_DURATION_S}]",
-                ehps_protocol::number::Readable(d)
-            )));
-        }
+        ehps_cli::check_duration_up_to(d, MAX_DURATION_S, "")?;
         scenario.duration_s = d;
     }
     if let Some(r) = args.rate {
