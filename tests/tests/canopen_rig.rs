@@ -16,7 +16,7 @@ use ehps_canopen::config::DriveConfig;
 use ehps_canopen::drive::EmulatedDrive;
 use ehps_canopen::DriveState;
 use ehps_plant_model::canopen_rig::CanopenRigNode;
-use ehps_plant_model::node::PlantNodeConfig;
+use ehps_plant_model::node::{PlantNodeConfig, PlantSafetyConfig};
 use ehps_plant_model::{Model, Plant, PlantParams};
 use ehps_protocol::{
     AlgorithmId, CanFrame, CanIds, E2eSender, Message, Node, NodeEvent, RigCommand, RigCommandKind, TripCause,
@@ -177,9 +177,13 @@ fn controller(algorithm: AlgorithmId, drive: DriveConfig, map: SensorMap, durati
 }
 
 fn rig(drive: &DriveConfig, map: &SensorMap) -> CanopenRigNode {
-    let plant = Plant::new(Model::new(PlantParams::default()).unwrap());
+    rig_of(PlantParams::default(), PlantNodeConfig::default(), drive, map)
+}
+
+fn rig_of(params: PlantParams, config: PlantNodeConfig, drive: &DriveConfig, map: &SensorMap) -> CanopenRigNode {
+    let plant = Plant::new(Model::new(params).unwrap());
     let emulated = EmulatedDrive::new(drive.node_id, drive.velocity_units_per_rad_s).unwrap();
-    CanopenRigNode::new(plant, PlantNodeConfig::default(), emulated, map).unwrap()
+    CanopenRigNode::new(plant, config, emulated, map).unwrap()
 }
 
 fn bench(algorithm: AlgorithmId, duration_s: Option<f64>) -> Bench {
@@ -314,6 +318,24 @@ fn an_emcy_trips_and_a_rig_command_reset_and_arm_bring_the_drive_back() {
     b.rig_command(&mut tx, RigCommandKind::Arm);
     assert!(b.run_until(2.0, armed).is_some(), "re-enabled and armed: {:?}", b.ctrl.mode());
     assert_eq!(b.rig.drive().drive_state(), DriveState::OperationEnabled);
+}
+
+/// A model stiffer than the 0.1 ms step can follow (β_e typed in the wrong unit) faults the drive
+/// with its own EMCY and the controller trips on it, naming the drive's emergency; before, the
+/// rig's sensors stopped encoding and the controller saw only a timeout.
+#[test]
+fn a_diverging_model_faults_the_drive_with_its_emcy_and_the_controller_trips() {
+    let (d, m) = (drive_config(), rig_map());
+    let stiff = PlantParams { beta_e_pa: 1.0e15, ..PlantParams::default() };
+    // no over-pressure fault first (the default p_max_pa): the pressures run away before they
+    // turn NaN
+    let safety = PlantSafetyConfig { p_max_pa: f64::MAX, ..PlantSafetyConfig::default() };
+    let config = PlantNodeConfig { safety, ..PlantNodeConfig::default() };
+    let mut b = Bench::new(controller(AlgorithmId::Pid, d.clone(), m.clone(), None), rig_of(stiff, config, &d, &m));
+    assert!(b.run_until(5.0, |b| tripped(b).is_some()).is_some(), "{:?}", b.ctrl.mode());
+    assert_eq!(tripped(&b), Some(TripCause::DriveEmergency));
+    assert_eq!(b.rig.drive().error_code(), ehps_plant_model::canopen_rig::EMCY_MODEL_DIVERGED);
+    assert!(b.rig.stats().diverged >= 1 && b.rig.plant().state().is_finite(), "{:?}", b.rig.stats());
 }
 
 #[test]

@@ -13,7 +13,10 @@
 //! Its side of the safety supervisor, as a drive's: the speed is clamped to `[safety]
 //! speed_max_rad_s`; a chamber pressure above `[safety] p_max_pa` faults the drive (EMCY
 //! [`EMCY_OVER_PRESSURE`], statusword fault) until the master's fault reset finds the pressure
-//! back in range. When the drive is not in operation enabled (a fault, a quick stop, a lost
+//! back in range. A model that diverges (its state not finite) faults the drive with
+//! [`EMCY_MODEL_DIVERGED`] and starts again from its initial state, as the native emulator trips
+//! `encode_failure`: its sensors would not encode, and the master would see only a timeout.
+//! When the drive is not in operation enabled (a fault, a quick stop, a lost
 //! master), the pump ramps to zero over `ramp_time_s`.
 //!
 //! What it does not do: the native protocol (no `Status_Plant`, no `PumpCommand`: a CANopen rig
@@ -30,6 +33,10 @@ use crate::{steps_per_period, Plant, PlantError, SensorModel, DEFAULT_STEP_S};
 
 /// The EMCY code the drive sends on over-pressure (device specific, 0xFF00–0xFFFF of CiA 301).
 pub const EMCY_OVER_PRESSURE: u16 = 0xFF01;
+
+/// The EMCY code the drive sends when the model left the finite numbers (parameters stiffer than
+/// the 0.1 ms step can follow; device specific).
+pub const EMCY_MODEL_DIVERGED: u16 = 0xFF02;
 
 /// Events held for the runner.
 const EVENT_CAPACITY: usize = 64;
@@ -166,7 +173,22 @@ impl CanopenRigNode {
             self.plant.step(self.speed_rad_s / k_dr, f_ext, DEFAULT_STEP_S);
         }
         self.drive.set_velocity_actual_rad_s(self.speed_rad_s);
+        self.check_diverged(now_us, out);
         self.check_pressures(now_us, out);
+    }
+
+    /// A model that left the finite numbers faults the drive (a fault reset clears it; a model
+    /// this stiff diverges again from rest) and starts again from its initial state, so that the
+    /// sensors have a state to encode and a reset finds one.
+    fn check_diverged(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
+        if self.plant.state().is_finite() {
+            return;
+        }
+        self.stats.diverged += 1;
+        self.plant.restart();
+        if !self.faulted() {
+            self.drive.inject_fault(EMCY_MODEL_DIVERGED, now_us, out);
+        }
     }
 
     /// Over-pressure faults the drive; it stays faulted until a fault reset finds it gone.
