@@ -34,9 +34,10 @@ pub struct CanFrame {
     pub hex: String,
 }
 
-/// Why a candump line is not a classic CAN data frame (see [`CanFrame::parse_candump`]).
+/// Why a candump line is not a classic CAN data frame (see [`CanFrame::parse_candump`]): the
+/// reason [`ehps_protocol::candump::parse_line`] gives.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct NotACandumpLine(pub &'static str);
+pub struct NotACandumpLine(pub String);
 
 impl std::fmt::Display for NotACandumpLine {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -46,73 +47,32 @@ impl std::fmt::Display for NotACandumpLine {
 
 impl std::error::Error for NotACandumpLine {}
 
-fn hex_nibble(c: u8) -> Option<u8> {
-    match c {
-        b'0'..=b'9' => Some(c - b'0'),
-        b'A'..=b'F' => Some(c - b'A' + 10),
-        b'a'..=b'f' => Some(c - b'a' + 10),
-        _ => None,
-    }
-}
-
 impl CanFrame {
-    /// Reads one line of `candump -L` text, `(secs.frac) iface ID#DATA`: a 3-digit (11-bit,
-    /// ≤ 0x7FF) or 8-digit (29-bit) hex identifier and up to 8 data bytes in hex; a trailing
-    /// newline is ignored. Returns the frame and its time stamp in ns of Unix time (exact, from
-    /// the digits, not through `t_s`'s f64). Remote frames (`ID#R`) and CAN FD (`ID##…`) are
-    /// not accepted: the gateway publishes neither.
+    /// Reads one line of `candump -L` text, `(secs.micros) iface ID#DATA`, with the protocol's
+    /// parser ([`ehps_protocol::candump::parse_line`], the one that `controller replay` and the
+    /// gateway's own recordings use: six fraction digits, a 3-digit (11-bit) or 8-digit (29-bit)
+    /// hex identifier, up to 8 data bytes); a trailing newline is ignored. Returns the frame and
+    /// its time stamp in ns of Unix time (exact, from the digits, not through `t_s`'s f64).
+    /// Remote frames (`ID#R`) and CAN FD (`ID##…`) are not accepted: the gateway publishes
+    /// neither.
     pub fn parse_candump(line: &str) -> Result<(CanFrame, u64), NotACandumpLine> {
         let line = line.trim_end_matches(['\n', '\r']);
-        let rest = line.strip_prefix('(').ok_or(NotACandumpLine("no '(' before the time stamp"))?;
-        let (stamp, rest) = rest.split_once(") ").ok_or(NotACandumpLine("no ') ' after the time stamp"))?;
-        let (secs, frac) = stamp.split_once('.').ok_or(NotACandumpLine("no '.' in the time stamp"))?;
-        // `parse` and `from_str_radix` take a leading `+`, which candump never writes
-        if secs.is_empty() || !secs.bytes().all(|b| b.is_ascii_digit()) {
-            return Err(NotACandumpLine("time stamp seconds"));
-        }
-        let secs: u64 = secs.parse().map_err(|_| NotACandumpLine("time stamp seconds"))?;
-        if frac.is_empty() || frac.len() > 9 || !frac.bytes().all(|b| b.is_ascii_digit()) {
-            return Err(NotACandumpLine("time stamp fraction: 1 to 9 digits"));
-        }
-        let frac_ns: u64 =
-            frac.parse::<u64>().map_err(|_| NotACandumpLine("time stamp fraction"))? * 10u64.pow(9 - frac.len() as u32);
-        let stamp_ns = secs
+        let entry = ehps_protocol::candump::parse_line(line).map_err(|e| NotACandumpLine(e.to_string()))?;
+        let frac_ns = u64::from(entry.micros) * 1000;
+        let stamp_ns = entry
+            .secs
             .checked_mul(1_000_000_000)
             .and_then(|ns| ns.checked_add(frac_ns))
-            .ok_or(NotACandumpLine("time stamp beyond u64 ns"))?;
-        let (interface, frame) = rest.split_once(' ').ok_or(NotACandumpLine("no frame after the interface"))?;
-        if interface.is_empty() || frame.contains(' ') {
-            return Err(NotACandumpLine("expected `iface ID#DATA`"));
-        }
-        let (id_text, data_text) = frame.split_once('#').ok_or(NotACandumpLine("no '#' in the frame"))?;
-        let extended = match id_text.len() {
-            3 => false,
-            8 => true,
-            _ => return Err(NotACandumpLine("identifier: 3 or 8 hex digits")),
-        };
-        if !id_text.bytes().all(|b| b.is_ascii_hexdigit()) {
-            return Err(NotACandumpLine("identifier is not hex"));
-        }
-        let id = u32::from_str_radix(id_text, 16).map_err(|_| NotACandumpLine("identifier is not hex"))?;
-        if (!extended && id > 0x7FF) || id > 0x1FFF_FFFF {
-            return Err(NotACandumpLine("identifier out of range"));
-        }
-        let bytes = data_text.as_bytes();
-        if bytes.len() % 2 != 0 || bytes.len() > 16 {
-            return Err(NotACandumpLine("data: up to 8 bytes as pairs of hex digits"));
-        }
-        let data = bytes
-            .chunks(2)
-            .map(|pair| Some((hex_nibble(pair[0])? << 4) | hex_nibble(pair[1])?))
-            .collect::<Option<Vec<u8>>>()
-            .ok_or(NotACandumpLine("data is not hex"))?;
+            .ok_or_else(|| NotACandumpLine("time stamp beyond u64 ns".into()))?;
+        let data = entry.frame.data().to_vec();
+        let hex: String = data.iter().map(|b| format!("{b:02X}")).collect();
         let frame = CanFrame {
-            t_s: secs as f64 + frac_ns as f64 * 1e-9,
-            interface: interface.to_string(),
-            id,
-            extended,
+            t_s: entry.secs as f64 + frac_ns as f64 * 1e-9,
+            interface: entry.interface,
+            id: entry.frame.id(),
+            extended: entry.frame.is_extended(),
             dlc: data.len() as u8,
-            hex: data_text.to_ascii_uppercase(),
+            hex,
             data,
         };
         Ok((frame, stamp_ns))
@@ -137,7 +97,8 @@ mod tests {
         assert_eq!(f.data, [0x00, 0x11, 0x22, 0x33, 0x44, 0x55, 0x66, 0x77]);
         assert_eq!(f.hex, "0011223344556677");
         assert!((f.t_s - 1_797_226_637.307_213).abs() < 1e-6);
-        let (f, _) = CanFrame::parse_candump("(1.5) inproc 1FFFFFFF#").unwrap();
+        let (f, ns) = CanFrame::parse_candump("(1.500000) inproc 1FFFFFFF#").unwrap();
+        assert_eq!(ns, 1_500_000_000);
         assert_eq!((f.id, f.extended, f.dlc, f.data.len()), (0x1FFF_FFFF, true, 0, 0));
     }
 
@@ -155,6 +116,9 @@ mod tests {
             "(1.000000) vcan0 101##100",
             "(1.000000) vcan0 101#001122334455667788",
             "(1.0000000000) vcan0 101#00",
+            // the protocol's rule: six fraction digits, as candump writes
+            "(1.5) vcan0 101#00",
+            "(1.000000000) vcan0 101#00",
             "(x.000000) vcan0 101#00",
             "(1.000000) vcan0 101#0G",
             "(+1.000000) vcan0 101#00",
