@@ -124,18 +124,22 @@ fn a_node_setting_out_of_range_names_where_it_came_from() {
     let args: Vec<String> =
         ["run", "--algorithm", "pid", "--bus", "vcan9", "--rate", "20000"].iter().map(|s| s.to_string()).collect();
     assert_usage_error("controller", &args, "(the default node settings with --rate 20000)");
-    // the node file's tables too: [ids], [e2e] and [safety] (ControlError::NodeSettings)
-    for (name, text, needle) in [
-        ("ids.toml", "[ids]\nstatus_controller = 0x100\nrig_command = 0x100\n", "[ids] CAN ID 0x100"),
-        ("e2e.toml", "[e2e]\nmax_delta_counter = 0\n", "e2e.max_delta_counter = 0"),
-        ("stroke.toml", "[safety]\nstroke_min_m = 0.4\nstroke_max_m = 0.3\n", "[safety] stroke_min_m = 0.4"),
-        ("span.toml", "[safety]\nstroke_min_m = 0.2\n", "outside the [safety] stroke limits"),
+    // the node file's tables too: [ids], [e2e] and [safety] (ControlError::NodeSettings; e2e's
+    // through the native sensor map, which takes it first), and [ids] against a CiA 402 drive's
+    // identifiers (0x704: drive node 4's heartbeat)
+    for (name, text, needle, drive) in [
+        ("ids.toml", "[ids]\nstatus_controller = 0x100\nrig_command = 0x100\n", "[ids] CAN ID 0x100", "native"),
+        ("e2e.toml", "[e2e]\nmax_delta_counter = 0\n", "e2e.max_delta_counter = 0", "native"),
+        ("stroke.toml", "[safety]\nstroke_min_m = 0.4\nstroke_max_m = 0.3\n", "[safety] stroke_min_m = 0.4", "native"),
+        ("span.toml", "[safety]\nstroke_min_m = 0.2\n", "outside the [safety] stroke limits", "native"),
+        ("drive-ids.toml", "[ids]\nstatus_controller = 0x704\n", "[ids] status_controller = 0x704", "cia402"),
     ] {
         let file = ehps_integration_tests::write_file(dir.path(), name, text);
-        let args: Vec<String> = ["run", "--algorithm", "pid", "--bus", "vcan9", "--node-config", &file]
-            .iter()
-            .map(|s| s.to_string())
-            .collect();
+        let args: Vec<String> =
+            ["run", "--algorithm", "pid", "--bus", "vcan9", "--node-config", &file, "--drive", drive]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
         assert_usage_error("controller", &args, needle);
         assert_usage_error("controller", &args, &format!("(node settings: {file})"));
     }

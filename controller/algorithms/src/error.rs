@@ -21,9 +21,9 @@ pub enum ControlError {
     /// A configuration file did not parse; the text is the parser's, naming key and position.
     #[error("{0}")]
     Config(String),
-    /// A key of the controller node's own settings (the node file's top-level keys, `[ids]`,
-    /// `[e2e]`, `[safety]`) is unusable, alone or with the reference or the drive; the text names
-    /// the key. Apart from [`Self::Config`] so that a caller can say where the settings came from
+    /// A key of the controller node's `[ids]`, `[e2e]` or `[safety]` settings is unusable, alone or
+    /// with the reference or the drive's identifiers; the text names the key (its top-level keys,
+    /// out of range, are [`Self::InvalidGain`] with `what = "node"`). Apart from [`Self::Config`] so that a caller can say where the settings came from
     /// (a file, the defaults, options that overrode them).
     #[error("{0}")]
     NodeSettings(String),

@@ -10,9 +10,10 @@
 //!
 //! Time: `dt` of each step is the sender's sampling period as measured over the frames used
 //! ([`SamplePeriod`]), in lock-step the configured period, times one plus the frames lost and
-//! those the supervisor discarded since the last used one; control time, which drives the
-//! reference and `duration_s`, is the sum of those intervals since arming: a lost frame neither
-//! shifts the reference nor scales the integrators. Lock-step is only what the configuration says
+//! those the supervisor discarded since the last used one; control time, which drives
+//! `duration_s`, is the sum of those intervals since arming, and each step's sample is at the
+//! last used one's time plus its `dt`, where the reference is read ([`ControlStep::t_s`]): a lost
+//! frame neither shifts the reference nor scales the integrators. Lock-step is only what the configuration says
 //! (`lockstep`, `--lockstep`), never inferred from a frame: the `Sync` identifier is CANopen's
 //! SYNC on a real bus. Watchdog: no valid `Sensors` for `watchdog_periods` periods
 //! (`lockstep_timeout_s` of wall time in lock-step) trips when armed (`sensors_timeout`, latched).
@@ -298,7 +299,7 @@ impl ControllerNode {
             crate::error::require_positive("node", &[("duration_s", d)])?;
         }
         config.ids.validate().map_err(|e| ControlError::NodeSettings(format!("[ids] {e}")))?;
-        config.e2e.validate().map_err(|e| ControlError::NodeSettings(format!("[e2e] {e}")))?;
+        config.e2e.validate().map_err(|e| ControlError::NodeSettings(e.to_string()))?;
         reference.check_loaded()?;
         config.safety.validate()?;
         let (lo, hi) = reference.span();
@@ -1113,8 +1114,11 @@ mod tests {
         let _lost = sensors(&mut tx, 0.25);
         let _lost = sensors(&mut tx, 0.25);
         l.on_frame(2, &sensors(&mut tx, 0.25), &mut out);
+        // two more lost: three periods after the sample at 2 ms (the control time before the
+        // step, 3 ms, is where the reference was read)
+        assert!((l.last_step().unwrap().t_s - 5e-3).abs() < 1e-12, "{}", l.last_step().unwrap().t_s);
         l.on_frame(3, &sensors(&mut tx, 0.25), &mut out);
-        assert!((l.last_step().unwrap().t_s - 6e-3).abs() < 1e-12, "2 ms, 3 lost: 5 ms, then 6 ms");
+        assert!((l.last_step().unwrap().t_s - 6e-3).abs() < 1e-12, "and a period after that");
     }
 
     #[test]

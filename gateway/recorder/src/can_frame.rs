@@ -57,7 +57,10 @@ impl CanFrame {
     /// neither.
     pub fn parse_candump(line: &str) -> Result<(CanFrame, u64), NotACandumpLine> {
         let line = line.trim_end_matches(['\n', '\r']);
-        let entry = ehps_protocol::candump::parse_line(line).map_err(|e| NotACandumpLine(e.to_string()))?;
+        let entry = ehps_protocol::candump::parse_line(line).map_err(|e| match e {
+            ehps_protocol::ProtocolError::BadLogLine { reason } => NotACandumpLine(reason),
+            e => NotACandumpLine(e.to_string()),
+        })?;
         let frac_ns = u64::from(entry.micros) * 1000;
         let stamp_ns = entry
             .secs

@@ -87,7 +87,7 @@ fn scripted() -> Vec<(&'static str, String, Option<u64>)> {
         ("ehps/rig/sensors", sensors(1_797_226_637.504, 0.2504), Some(11)),
         ("ehps/other/sensors", sensors(1_797_226_637.7, 0.1), Some(0)),
         ("ehps/rig/sensors", "not json".into(), Some(12)),
-        ("ehps/rig/raw", "(1797226637.308) vcan0 100#R".into(), Some(42)),
+        ("ehps/rig/raw", "(1797226637.308000) vcan0 100#R".into(), Some(42)),
         ("ehps/rig/raw", "(1797226637.309000) vcan0 12345678#AB".into(), Some(43)),
         ("elsewhere/rig/sensors", sensors(1.0, 0.1), Some(0)),
         ("ehps/rig/command", command(1_797_226_637.6), None),

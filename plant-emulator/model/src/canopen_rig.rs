@@ -132,7 +132,7 @@ impl CanopenRigNode {
     /// Counters (`periods` counts the model's own timer periods, `overruns` the late ones and
     /// the catch-ups cut short after a stall; `commands` counts target velocities applied;
     /// `safe_stops` the times the pump started ramping down because the drive left operation
-    /// enabled).
+    /// enabled; `diverged` the times the model left the finite numbers and started again).
     pub fn stats(&self) -> &PlantStats {
         &self.stats
     }
@@ -185,6 +185,8 @@ impl CanopenRigNode {
             return;
         }
         self.stats.diverged += 1;
+        // the pump keeps its speed and, the drive faulted, ramps down over `ramp_time_s`, as
+        // the native emulator's does
         self.plant.restart();
         if !self.faulted() {
             self.drive.inject_fault(EMCY_MODEL_DIVERGED, now_us, out);
