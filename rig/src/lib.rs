@@ -158,7 +158,12 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     // ends, below); a plant's safe stop makes the controller arm afresh when the plant runs
     // again, and the scenario's time restarts from zero, so a 3-period plant watchdog on a busy
     // machine would keep a run from ever reaching its duration.
-    let plant_config = PlantNodeConfig { watchdog_periods: 100, ..PlantNodeConfig::default() };
+    // With that watchdog the plant can also catch up on two late periods rather than one (with
+    // the controller's E2E max_delta_counter of 3, the default 1 keeps a bus loss of margin, which
+    // the demo's in-process or vcan bus does not need): its time then
+    // keeps the controller's on a host that stalls, where with one it falls behind by the periods
+    // skipped (0.32 s in 6 s with one period in five late, tests/tests/stalled_plant.rs).
+    let plant_config = PlantNodeConfig { watchdog_periods: 100, catch_up_periods: 2, ..PlantNodeConfig::default() };
     let mut plant =
         PlantNode::new(Plant::new(Model::new(PlantParams::default()).map_err(usage)?), plant_config).map_err(usage)?;
     // Armed at start, as `controller run --arm`: nothing moves before the plant runs.
