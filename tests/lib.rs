@@ -30,6 +30,20 @@ pub fn cargo_tree(args: &[&str]) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
+/// Checks that a run writing `written` ended on a full disk as the programs report it (exit 1,
+/// `cannot write WRITTEN (the run stopped there, at t = T s): No space left on device`) and
+/// returns T.
+pub fn stopped_by_a_full_disk_at_s(o: &Output, written: &str) -> f64 {
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains(&format!("cannot write {written}")) && stderr.contains("No space left on device"),
+        "{stderr}"
+    );
+    let t = stderr.split("stopped there, at t = ").nth(1).and_then(|r| r.split(' ').next());
+    t.and_then(|t| t.parse().ok()).unwrap_or_else(|| panic!("no stop time: {stderr}"))
+}
+
 /// Path of a workspace binary built in the same profile as the running test.
 pub fn bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_else(|e| panic!("current_exe: {e}"));

@@ -274,6 +274,12 @@ pub fn create_output_file(path: &std::path::Path) -> anyhow::Result<std::fs::Fil
         .map_err(|e| usage(format!("{}: cannot create it: {e} (check the path and its permissions)", path.display())))
 }
 
+/// The context of a write error that stopped a run at control time `t_s`: which file, and where
+/// the run stopped (`controller simulate` and `plant-emulator simulate` say it the same way).
+pub fn cannot_write_at(path: &std::path::Path, t_s: f64) -> String {
+    format!("cannot write {} (the run stopped there, at t = {t_s:.4} s)", path.display())
+}
+
 /// Where a node's settings came from, for an error about one of them: `node settings: FILE` (or
 /// `the default node settings`) and the options that overrode it (`with --rate 0`).
 pub fn settings_source(file: Option<&std::path::Path>, overrides: &[(&str, Option<String>)]) -> String {

@@ -176,8 +176,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Pa
     });
     bar.finish_and_clear();
     if let Some((e, t_s)) = write_error {
-        return Err(e)
-            .with_context(|| format!("cannot write {} (the run stopped there, at t = {t_s:.4} s)", output.display()));
+        return Err(e).with_context(|| ehps_cli::cannot_write_at(output, t_s));
     }
     out.flush().with_context(|| format!("cannot write {}", output.display()))?;
     // the rows up to the divergence are written: they show how it set in

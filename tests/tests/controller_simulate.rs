@@ -1,7 +1,7 @@
 //! `controller simulate` as a user runs it: the outputs it promises, and bad input of every kind.
 #![allow(clippy::unwrap_used)]
 
-use ehps_integration_tests::{assert_usage_error, repo_root, run, write_file};
+use ehps_integration_tests::{assert_usage_error, repo_root, run, stopped_by_a_full_disk_at_s, write_file};
 
 #[test]
 fn writes_metrics_csvs_and_figures_for_every_algorithm() {
@@ -191,12 +191,8 @@ fn a_full_disk_stops_the_run_at_once() {
     std::os::unix::fs::symlink("/dev/full", out.join("proposed.csv")).unwrap();
     let args = ["simulate", "--algorithm", "proposed", "--duration", "86400", "--out", out.to_str().unwrap()];
     let o = run("controller", &args);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("cannot write") && stderr.contains("No space left on device"), "{stderr}");
-    let t_s: f64 =
-        stderr.split("stopped there, at t = ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
+    let t_s = stopped_by_a_full_disk_at_s(&o, out.join("proposed.csv").to_str().unwrap());
     // the first buffer of rows that does not fit ends it: well inside the first second of the day
-    assert!(t_s < 1.0, "stopped at t = {t_s} s: {stderr}");
+    assert!(t_s < 1.0, "stopped at t = {t_s} s");
     assert!(!out.join("metrics.json").exists(), "no metrics for a run that did not finish");
 }

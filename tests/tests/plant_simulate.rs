@@ -1,7 +1,7 @@
 //! `plant-emulator simulate` as a user runs it: the bundled example, and bad input of every kind.
 #![allow(clippy::unwrap_used)]
 
-use ehps_integration_tests::{assert_usage_error, repo_root, run, write_file};
+use ehps_integration_tests::{assert_usage_error, repo_root, run, stopped_by_a_full_disk_at_s, write_file};
 
 #[test]
 fn simulates_the_bundled_example() {
@@ -85,10 +85,6 @@ fn a_full_disk_stops_the_run_at_once() {
     let rows: String = (0..100_000).map(|i| format!("{},1\n", i as f64 * 1e-4)).collect();
     std::fs::write(&input, "t,u\n".to_string() + &rows).unwrap();
     let o = run("plant-emulator", &["simulate", "--input", input.to_str().unwrap(), "--output", "/dev/full"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
-    assert!(stderr.contains("cannot write /dev/full") && stderr.contains("No space left on device"), "{stderr}");
-    let t_s: f64 =
-        stderr.split("stopped there, at t = ").nth(1).and_then(|r| r.split(' ').next()).unwrap().parse().unwrap();
-    assert!(t_s < 1.0, "stopped at t = {t_s} s of 10 s: {stderr}");
+    let t_s = stopped_by_a_full_disk_at_s(&o, "/dev/full");
+    assert!(t_s < 1.0, "stopped at t = {t_s} s of 10 s");
 }

@@ -23,8 +23,9 @@ pub enum ControlError {
     Config(String),
     /// A key of the controller node's `[ids]`, `[e2e]` or `[safety]` settings is unusable, alone or
     /// with the reference or the drive's identifiers; the text names the key (its top-level keys,
-    /// out of range, are [`Self::InvalidGain`] with `what = "node"`). Apart from [`Self::Config`] so that a caller can say where the settings came from
-    /// (a file, the defaults, options that overrode them).
+    /// out of range, are [`Self::InvalidGain`] with `what = "node"`). Apart from [`Self::Config`]
+    /// so that a caller can say where the settings came from (a file, the defaults, options that
+    /// overrode them).
     #[error("{0}")]
     NodeSettings(String),
     /// A robustness sweep's specification, draw, shard or merge is unusable; the text names the

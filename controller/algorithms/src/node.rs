@@ -13,9 +13,9 @@
 //! those the supervisor discarded since the last used one; control time, which drives
 //! `duration_s`, is the sum of those intervals since arming, and each step's sample is at the
 //! last used one's time plus its `dt`, where the reference is read ([`ControlStep::t_s`]): a lost
-//! frame neither shifts the reference nor scales the integrators. Lock-step is only what the configuration says
-//! (`lockstep`, `--lockstep`), never inferred from a frame: the `Sync` identifier is CANopen's
-//! SYNC on a real bus. Watchdog: no valid `Sensors` for `watchdog_periods` periods
+//! frame neither shifts the reference nor scales the integrators. Lock-step is only what the
+//! configuration says (`lockstep`, `--lockstep`), never inferred from a frame: the `Sync`
+//! identifier is CANopen's SYNC on a real bus. Watchdog: no valid `Sensors` for `watchdog_periods` periods
 //! (`lockstep_timeout_s` of wall time in lock-step) trips when armed (`sensors_timeout`, latched).
 //!
 //! Events ([`Node::poll_event`]): every control step ([`ControlStep`], with the algorithm's

@@ -231,6 +231,12 @@ pub const MAX_DELAY_PERIODS: u32 = 1000;
 /// Longest simulated run, s: a day.
 pub const MAX_DURATION_S: f64 = 86_400.0;
 
+/// A run's duration is in (0, [`MAX_DURATION_S`]] (the scenario's key and the sweep's option
+/// word the error each in their own terms).
+pub(crate) fn is_valid_duration(duration_s: f64) -> bool {
+    duration_s.is_finite() && duration_s > 0.0 && duration_s <= MAX_DURATION_S
+}
+
 impl Default for Scenario {
     fn default() -> Self {
         Self {
@@ -258,7 +264,7 @@ impl Scenario {
 
     /// Checks the scenario against a plant of stroke `stroke_m`.
     pub fn validate(&self, stroke_m: f64) -> Result<(), ControlError> {
-        if !(self.duration_s.is_finite() && self.duration_s > 0.0 && self.duration_s <= MAX_DURATION_S) {
+        if !is_valid_duration(self.duration_s) {
             return Err(ControlError::Scenario(format!(
                 "duration_s = {} must be in (0, {MAX_DURATION_S}]",
                 ehps_protocol::number::Readable(self.duration_s)

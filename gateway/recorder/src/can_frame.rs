@@ -2,6 +2,8 @@
 //! ([`CanFrame::json_schema`], schema name [`CAN_FRAME_SCHEMA`]) and the parser of one line of
 //! `candump -L` text ([`CanFrame::parse_candump`]).
 
+use std::fmt::Write;
+
 use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
 
@@ -68,7 +70,11 @@ impl CanFrame {
             .and_then(|ns| ns.checked_add(frac_ns))
             .ok_or_else(|| NotACandumpLine("time stamp beyond u64 ns".into()))?;
         let data = entry.frame.data().to_vec();
-        let hex: String = data.iter().map(|b| format!("{b:02X}")).collect();
+        let mut hex = String::with_capacity(2 * data.len());
+        for b in &data {
+            // writing into a String cannot fail
+            let _ = write!(hex, "{b:02X}");
+        }
         let frame = CanFrame {
             t_s: entry.secs as f64 + frac_ns as f64 * 1e-9,
             interface: entry.interface,

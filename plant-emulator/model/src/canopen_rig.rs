@@ -15,9 +15,9 @@
 //! [`EMCY_OVER_PRESSURE`], statusword fault) until the master's fault reset finds the pressure
 //! back in range. A model that diverges (its state not finite) faults the drive with
 //! [`EMCY_MODEL_DIVERGED`] and starts again from its initial state, as the native emulator trips
-//! `encode_failure`: its sensors would not encode, and the master would see only a timeout.
-//! When the drive is not in operation enabled (a fault, a quick stop, a lost
-//! master), the pump ramps to zero over `ramp_time_s`.
+//! `encode_failure`: its sensors would not encode, and the master would see only a timeout. When
+//! the drive is not in operation enabled (a fault, a quick stop, a lost master), the pump ramps to
+//! zero over `ramp_time_s`.
 //!
 //! What it does not do: the native protocol (no `Status_Plant`, no `PumpCommand`: a CANopen rig
 //! has neither) or lock-step (the controller's SYNC is the rig's clock only for sampling).

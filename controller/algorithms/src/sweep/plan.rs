@@ -17,7 +17,7 @@ use super::montecarlo::MonteCarlo;
 use super::spec::{plant_defaults, scenario_from, CaseKind, Files, ResolvedCase, SweepSpec};
 use super::{fingerprint, sweep_error, MONTE_CARLO};
 use crate::algorithms::ControllerConfig;
-use crate::scenario::MAX_DURATION_S;
+use crate::scenario::{is_valid_duration, MAX_DURATION_S};
 use crate::study::StudySetup;
 use crate::ControlError;
 
@@ -169,7 +169,7 @@ impl SweepPlan {
         if let Some(d) = options.duration_s {
             // the option's message, as `controller simulate` words it (a run's duration has the
             // scenario's bound, a day)
-            if !(d.is_finite() && d > 0.0 && d <= MAX_DURATION_S) {
+            if !is_valid_duration(d) {
                 return Err(sweep_error(format!(
                     "--duration {} must be a number of seconds in (0, {}]",
                     Readable(d),

@@ -71,7 +71,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         args.node_config.as_deref(),
         &[("--rate", args.rate.map(|r| r.to_string())), ("--duration", args.duration.map(|d| d.to_string()))],
     );
-    let native = ControllerIo::native(&config).map_err(|e| usage(format!("{e} ({source})")))?;
+    let with_source = |e: ControlError| usage(format!("{e} ({source})"));
+    let native = ControllerIo::native(&config).map_err(with_source)?;
     let sensors = args.drive.sensor_map(|| Ok(native.sensors))?;
     let drive = args.drive.drive_config()?.map_or(DriveSpec::Native, DriveSpec::Cia402);
     // the map's 29-bit messages reach the node; other extended frames stop in the transport
@@ -90,9 +91,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         // the node's own keys, [ids], [e2e] and [safety]: say where their values came from (the
         // Config errors here are the drive's, the sensor map's and lock-step's, which no file of
         // node settings holds)
-        ControlError::InvalidGain { what: "node" | "safety", .. } | ControlError::NodeSettings(_) => {
-            usage(format!("{e} ({source})"))
-        }
+        ControlError::InvalidGain { what: "node" | "safety", .. } | ControlError::NodeSettings(_) => with_source(e),
         e => usage(e),
     })?;
     tracing::info!(

@@ -154,9 +154,7 @@ fn run_one(
     let wall_time_s = started.elapsed().as_secs_f64();
     bar.finish_and_clear();
     if let Some((e, t_s)) = io_error {
-        return Err(e).with_context(|| {
-            format!("cannot write {} (the run stopped there, at t = {t_s:.4} s)", csv_path.display())
-        });
+        return Err(e).with_context(|| ehps_cli::cannot_write_at(&csv_path, t_s));
     }
     let metrics = run.map_err(usage)?;
     csv.flush().with_context(|| format!("cannot write {}", csv_path.display()))?;
