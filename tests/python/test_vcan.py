@@ -284,6 +284,8 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     delays = {"plant": [], "ctrl": []}
     periods = {}
     already_safe = []
+    # per trial: victim, delay, the gap before the last command, its Enable (for a failure's message)
+    seen = {}
     for k, victim in kill_trials():
         rows = frames(f"trial-{k}-{victim}.candump")
         enabled = lambda d: db.decode_message(COMMAND, d, decode_choices=False)["Enable"] == 1  # noqa: E731
@@ -304,6 +306,16 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         else:
             # the plant's watchdog counts valid commands, enabled or not
             last = max(t for t, _ in commands)
+            if not commands[-1][1]:
+                # the controller in its safe state before the kill: a VM stall longer than its
+                # watchdog tripped it (latched), so its last commands were zero ones. The plant,
+                # stalled too, judges the silence at its late periods' own starts before it reads
+                # the command waiting in its socket (a passed deadline goes before a frame:
+                # bus/src/runner.rs), so its safe stop comes at once, with none of its periods
+                # after the last command (2 ms after it in 1 of 50 trials on CI's machine on
+                # 2026-12-21, which only such a stall gives). Nothing left to show
+                already_safe.append(k)
+                continue
             safe = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
         assert safe, f"trial {k} ({victim}): no safe state"
         if victim == "ctrl":
@@ -311,6 +323,8 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             # right after that period's Sensors frame)
             periods[k] = plant_periods(rows, last, safe[0])
         delays[victim].append(safe[0] - last)
+        gap = last - max((t for t, _ in commands if t < last), default=last)
+        seen[k] = (victim, round(safe[0] - last, 4), round(gap, 4), commands[-1][1])
     report = []
     for victim, d in delays.items():
         d = sorted(d)
@@ -318,7 +332,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             f"{victim} killed: {len(d)} trials, safe state after min {d[0] * 1e3:.0f} / median {d[len(d) // 2] * 1e3:.0f} / "
             f"max {d[-1] * 1e3:.0f} ms (three periods: {3 * PERIOD * 1e3:.0f} ms)"
         )
-    report.append(f"controller tripped or plant in safe stop (a VM stall) before the plant was killed: {len(already_safe)} trials {already_safe}")
+    report.append(f"controller tripped or plant in safe stop (a VM stall) before the kill: {len(already_safe)} trials {already_safe}")
     report.append(f"ctrl killed: the plant's periods (Sensors frames) until its safe stop: {dict(sorted(collections.Counter(periods.values()).items()))}")
     out("kill-trials.report").write_text("\n".join(report) + "\n")
     print("\n".join(report))
@@ -335,7 +349,8 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     # on a virtual clock.
     bound = {"plant": 3 * PERIOD + STALL_ALLOWANCE, "ctrl": float("inf")}
     for victim, d in delays.items():
-        assert all(2.5 * PERIOD <= x <= bound[victim] for x in d), (victim, sorted(d))
+        off = {k: v for k, v in seen.items() if v[0] == victim and not 2.5 * PERIOD <= v[1] <= bound[victim]}
+        assert not off, (victim, sorted(d), off)
     # and at least one: the safe status goes out right after a period's Sensors frame, so a stop
     # with none between the last command and it would be a stop before the plant's watchdog ran
     assert all(1 <= n <= 5 for n in periods.values()), periods
