@@ -198,9 +198,11 @@ fn bad_specs_and_arguments_exit_2_naming_the_problem() {
     for (extra, needle) in [
         (vec!["--shard", "3/2"], "K/N"),
         (vec!["--threads", "0"], "--threads"),
-        (vec!["--duration=-1"], "--duration -1 must be a number of seconds in (0, 86400]"),
-        (vec!["--duration", "1e6"], "--duration 1000000 must be a number of seconds in (0, 86400]"),
-        (vec!["--monte-carlo", "0"], "monte-carlo"),
+        // an option's error names the option, not the spec file
+        (vec!["--duration=-1"], "error: --duration -1 must be a number of seconds in (0, 86400]"),
+        (vec!["--duration", "1e6"], "error: --duration 1000000 must be a number of seconds in (0, 86400]"),
+        (vec!["--monte-carlo", "0"], "error: --monte-carlo 0: give at least one draw"),
+        (vec!["--monte-carlo", "2000000"], "error: --monte-carlo 2000000: at most 1000000 Monte Carlo draws"),
     ] {
         let mut args: Vec<String> = ["sweep", "--spec", &good, "--out", &out].iter().map(|s| s.to_string()).collect();
         args.extend(extra.iter().map(|s| s.to_string()));

@@ -32,6 +32,11 @@ pub enum ControlError {
     /// case or section and the key (`case \`load+2kN\`: plant: unknown field \`F_exx\``).
     #[error("sweep: {0}")]
     Sweep(String),
+    /// A robustness sweep's option (`--duration`, `--monte-carlo`) does not fit the sweep; the
+    /// text names the option and what to give. Apart from [`Self::Sweep`] so that a caller does
+    /// not name the specification's file for it.
+    #[error("{0}")]
+    SweepOption(String),
     /// A simulated run's plant left the finite numbers ([`ehps_plant_model::PlantError::Diverged`]).
     #[error("{0}")]
     Plant(ehps_plant_model::PlantError),

@@ -118,6 +118,11 @@ impl std::str::FromStr for Shard {
     }
 }
 
+/// A [`ControlError::SweepOption`]: an option's error, which the caller reports without the spec's name.
+fn option_error(message: impl Into<String>) -> ControlError {
+    ControlError::SweepOption(message.into())
+}
+
 /// One run, ready for [`crate::study::run`].
 #[derive(Debug, Clone)]
 pub struct RunSpec {
@@ -170,7 +175,7 @@ impl SweepPlan {
             // the option's message, as `controller simulate` words it (a run's duration has the
             // scenario's bound, a day)
             if !is_valid_duration(d) {
-                return Err(sweep_error(format!(
+                return Err(option_error(format!(
                     "--duration {} must be a number of seconds in (0, {}]",
                     Readable(d),
                     Readable(MAX_DURATION_S)
@@ -204,16 +209,20 @@ impl SweepPlan {
             (c, n) => (c, n.unwrap_or(0)),
         };
         if draws > 0 && monte_carlo.is_none() {
-            return Err(sweep_error("--monte-carlo: the spec has no [monte_carlo] section"));
+            return Err(option_error(format!("--monte-carlo {draws}: the spec has no [monte_carlo] section")));
         }
         if options.monte_carlo == Some(0) {
-            return Err(sweep_error("--monte-carlo 0: give at least one draw"));
+            return Err(option_error("--monte-carlo 0: give at least one draw"));
         }
         if draws > MAX_DRAWS {
-            return Err(sweep_error(format!(
-                "{draws} Monte Carlo draws: at most {MAX_DRAWS} in one sweep (every draw is checked before the \
-                 first run, and its rows would fill gigabytes); run more as sweeps of other seeds"
-            )));
+            let why = "every draw is checked before the first run, and its rows would fill gigabytes";
+            let message = format!(
+                "at most {MAX_DRAWS} Monte Carlo draws in one sweep ({why}); run more as sweeps of other seeds"
+            );
+            return Err(match options.monte_carlo {
+                Some(n) => option_error(format!("--monte-carlo {n}: {message}")),
+                None => sweep_error(format!("[monte_carlo] runs = {draws}: {message}")),
+            });
         }
         if !run_cases {
             cases.clear();
@@ -357,11 +366,23 @@ pub(crate) mod tests {
         let short = plan(&SweepOptions { duration_s: Some(0.5), ..SweepOptions::default() }).unwrap();
         assert_eq!(short.run(0).unwrap().setup.scenario.duration_s, 0.5);
         assert_ne!(short.identity, plan(&SweepOptions::default()).unwrap().identity);
-        assert!(plan(&SweepOptions { monte_carlo: Some(0), ..SweepOptions::default() }).is_err());
-        assert!(plan(&SweepOptions { duration_s: Some(-1.0), ..SweepOptions::default() }).is_err());
+        // an option's errors are its own variant, which the command reports without the spec's name
+        let option_error = |options: SweepOptions, starts: &str| match plan(&options) {
+            Err(ControlError::SweepOption(m)) => assert!(m.starts_with(starts), "{m}"),
+            other => panic!("{options:?}: {other:?}"),
+        };
+        option_error(SweepOptions { monte_carlo: Some(0), ..SweepOptions::default() }, "--monte-carlo 0:");
+        option_error(SweepOptions { duration_s: Some(-1.0), ..SweepOptions::default() }, "--duration -1 ");
         // refused before a single draw is checked (10¹² of them would have taken days of silence)
-        let huge = plan(&SweepOptions { monte_carlo: Some(1_000_000_000_000), ..SweepOptions::default() });
-        assert!(huge.is_err_and(|e| e.to_string().contains("at most 1000000")), "a trillion draws");
+        let huge = SweepOptions { monte_carlo: Some(1_000_000_000_000), ..SweepOptions::default() };
+        option_error(huge, "--monte-carlo 1000000000000: at most 1000000 ");
+        // the same bound from the spec's own key is the spec's error
+        let mut load = |_: &Path| Ok(BASE.to_string());
+        let many = SweepPlan::new(&spec().replace("runs = 5", "runs = 2000000"), &SweepOptions::default(), &mut load);
+        assert!(
+            matches!(&many, Err(ControlError::Sweep(m)) if m.starts_with("[monte_carlo] runs = 2000000: at most 1000000 ")),
+            "{many:?}"
+        );
     }
 
     #[test]

@@ -98,7 +98,7 @@ fn plan(args: &SweepArgs) -> anyhow::Result<SweepPlan> {
     };
     SweepPlan::new(&text, &options, &mut load).map_err(|e| match e {
         // a command-line option's error is not the spec's
-        ControlError::Sweep(message) if message.starts_with("--") => usage(message),
+        e @ ControlError::SweepOption(_) => usage(e),
         e => usage(format!("{}: {e}", args.spec.display())),
     })
 }
