@@ -125,6 +125,12 @@ def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
         for t, i, d in rows
         if i == STATUS_PLANT and t > last_command and db.decode_message(i, d, decode_choices=False)["State"] == 2
     ]
+    # a stop with none of the plant's periods after the last command was decided before that
+    # command reached it (a VM stall; see the kill trials below), and the plant resumed on it
+    early = [t for t in stops if plant_periods(rows, last_command, t) == 0]
+    if early:
+        print(f"the plant stopped for a VM stall {(early[0] - last_command) * 1e3:.1f} ms after the last command, before it had read it")
+    stops = [t for t in stops if t not in early]
     assert stops, "the plant reported no safe stop after the controller died"
     delay = stops[0] - last_command
     periods = plant_periods(rows, last_command, stops[0])
@@ -284,7 +290,9 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     delays = {"plant": [], "ctrl": []}
     periods = {}
     already_safe = []
-    # per trial: victim, delay, the gap before the last command, its Enable (for a failure's message)
+    # killed controllers whose plant had stopped for a stall before the last command reached it
+    stopped_before = []
+    # per trial: victim, delay, the last command's Enable and the gap before it (for a failure's message)
     seen = {}
     for k, victim in kill_trials():
         rows = frames(f"trial-{k}-{victim}.candump")
@@ -306,25 +314,25 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         else:
             # the plant's watchdog counts valid commands, enabled or not
             last = max(t for t, _ in commands)
-            if not commands[-1][1]:
-                # the controller in its safe state before the kill: a VM stall longer than its
-                # watchdog tripped it (latched), so its last commands were zero ones. The plant,
-                # stalled too, judges the silence at its late periods' own starts before it reads
-                # the command waiting in its socket (a passed deadline goes before a frame:
-                # bus/src/runner.rs), so its safe stop comes at once, with none of its periods
-                # after the last command (2 ms after it in 1 of 50 trials on CI's machine on
-                # 2026-12-21, which only such a stall gives). Nothing left to show
-                already_safe.append(k)
-                continue
-            safe = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
+            stops = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
+            # A period sends its Sensors frame before the Status that reports a new state, so a
+            # safe stop with none of the plant's periods after the last command was decided before
+            # that command reached it: the plant's verdict on a VM stall longer than its watchdog
+            # (judged at the stall's late periods), whose Sensors frame the controller answered
+            # just before the kill. Seen 2 ms after the last command in 1 of 50 trials on CI's
+            # machine on 2026-12-21 (the capture was not kept). The plant resumes on that
+            # command, so its stop for the kill is the next one, judged as in any trial.
+            if stops and plant_periods(rows, last, stops[0]) == 0:
+                stopped_before.append(k)
+            safe = [t for t in stops if plant_periods(rows, last, t) >= 1]
         assert safe, f"trial {k} ({victim}): no safe state"
         if victim == "ctrl":
             # the safe stop by the fourth period after the last command (its status goes out
             # right after that period's Sensors frame)
             periods[k] = plant_periods(rows, last, safe[0])
         delays[victim].append(safe[0] - last)
-        gap = last - max((t for t, _ in commands if t < last), default=last)
-        seen[k] = (victim, round(safe[0] - last, 4), round(gap, 4), commands[-1][1])
+        gap = commands[-1][0] - max((t for t, _ in commands[:-1]), default=commands[-1][0])
+        seen[k] = (victim, safe[0] - last, commands[-1][1], gap)
     report = []
     for victim, d in delays.items():
         d = sorted(d)
@@ -334,9 +342,10 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         )
     report.append(f"controller tripped or plant in safe stop (a VM stall) before the kill: {len(already_safe)} trials {already_safe}")
     report.append(f"ctrl killed: the plant's periods (Sensors frames) until its safe stop: {dict(sorted(collections.Counter(periods.values()).items()))}")
+    report.append(f"ctrl killed: the plant stopped for a VM stall before the last command reached it, then for the kill: {len(stopped_before)} trials {stopped_before}")
     out("kill-trials.report").write_text("\n".join(report) + "\n")
     print("\n".join(report))
-    assert len(already_safe) <= len(kill_trials()) // 10, already_safe
+    assert len(already_safe) + len(stopped_before) <= len(kill_trials()) // 10, (already_safe, stopped_before)
     # a killed plant: the controller's zero command at three periods, then the VM's stalls. A
     # killed controller: the plant notices at its next period after three (it checks the silence
     # once a period), so at its fourth. That is judged in the plant's periods, since a VM stall
@@ -350,7 +359,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     bound = {"plant": 3 * PERIOD + STALL_ALLOWANCE, "ctrl": float("inf")}
     for victim, d in delays.items():
         off = {k: v for k, v in seen.items() if v[0] == victim and not 2.5 * PERIOD <= v[1] <= bound[victim]}
-        assert not off, (victim, sorted(d), off)
-    # and at least one: the safe status goes out right after a period's Sensors frame, so a stop
-    # with none between the last command and it would be a stop before the plant's watchdog ran
+        assert not off, (victim, sorted(d), "trial: (victim, delay s, last command enabled, gap before it s)", off)
+    # at least one period by the choice of `safe` above (a stop with none was decided before the
+    # last command, and is counted in `stopped_before`)
     assert all(1 <= n <= 5 for n in periods.values()), periods

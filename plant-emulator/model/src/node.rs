@@ -22,10 +22,7 @@
 //! each period's own start, also in a catch-up, not when a late timer ran it) or as many
 //! unanswered re-sends of `Sensors` (lock-step, one every `lockstep_timeout_s`) without a valid
 //! command put the node in safe stop: the pump speed ramps to zero over `ramp_time_s` while the
-//! model keeps running in real time. A valid command resumes. A command that came during a host
-//! stall is read after the late timer has judged the stall's periods (the runner serves a passed
-//! deadline before a waiting frame), so a stall longer than the watchdog is a safe stop, as the
-//! silence was in wall time, and that command ends it.
+//! model keeps running in real time. A valid command resumes.
 //!
 //! Its side of the safety supervisor, as a pump driver's: the commanded speed is clamped to
 //! `[safety] speed_max_rad_s`; a chamber pressure above `[safety] p_max_pa` faults the node
