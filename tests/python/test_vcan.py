@@ -117,20 +117,32 @@ def plant_periods(rows, after, until):
     return sum(1 for t, i, _ in rows if i == SENSORS and after < t <= until)
 
 
+def stop_for_the_kill(db, rows, last_command):
+    """A killed controller's capture: the plant's safe-stop statuses after the controller's last
+    command (of any kind: the plant's watchdog counts every valid command) that came after its
+    last `Running` status, and whether there was an earlier one.
+
+    A stop before a `Running` status after the last command was not the kill's: the plant resumed
+    from it on a command. That is the plant's verdict on a VM stall longer than its watchdog, the
+    command read after it. CI's machine had one on 2026-12-21, 2.3 ms after the last command with
+    none of the plant's periods between. A period sends its `Sensors` frame before the status of a
+    new state, so that stop was decided before the command reached the plant; the capture was not
+    kept. A stop that is never followed by `Running` is judged as the kill's."""
+    state = lambda d: db.decode_message(STATUS_PLANT, d, decode_choices=False)["State"]  # noqa: E731
+    statuses = [(t, state(d)) for t, i, d in rows if i == STATUS_PLANT and t > last_command]
+    resumed = max((t for t, s in statuses if s == 1), default=last_command)
+    stops = [t for t, s in statuses if s == 2]
+    return [t for t in stops if t > resumed], any(t < resumed for t in stops)
+
+
 def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     rows = frames("kill-ctrl.candump")
-    last_command = max(t for t, i, d in rows if i == COMMAND and db.decode_message(i, d, decode_choices=False)["Enable"] == 1)
-    stops = [
-        t
-        for t, i, d in rows
-        if i == STATUS_PLANT and t > last_command and db.decode_message(i, d, decode_choices=False)["State"] == 2
-    ]
-    # a stop with none of the plant's periods after the last command was decided before that
-    # command reached it (a VM stall; see the kill trials below), and the plant resumed on it
-    early = [t for t in stops if plant_periods(rows, last_command, t) == 0]
+    commands = [(t, db.decode_message(i, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
+    assert any(e for _, e in commands), "the controller never armed"
+    last_command = max(t for t, _ in commands)
+    stops, early = stop_for_the_kill(db, rows, last_command)
     if early:
-        print(f"the plant stopped for a VM stall {(early[0] - last_command) * 1e3:.1f} ms after the last command, before it had read it")
-    stops = [t for t in stops if t not in early]
+        print("the plant stopped for a VM stall after the last command, before it had read it, and resumed")
     assert stops, "the plant reported no safe stop after the controller died"
     delay = stops[0] - last_command
     periods = plant_periods(rows, last_command, stops[0])
@@ -290,7 +302,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     delays = {"plant": [], "ctrl": []}
     periods = {}
     already_safe = []
-    # killed controllers whose plant had stopped for a stall before the last command reached it
+    # killed controllers whose plant stopped for a VM stall and resumed before its stop for the kill
     stopped_before = []
     # per trial: victim, delay, the last command's Enable and the gap before it (for a failure's message)
     seen = {}
@@ -314,25 +326,19 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         else:
             # the plant's watchdog counts valid commands, enabled or not
             last = max(t for t, _ in commands)
-            stops = [t for t, i, d in rows if i == STATUS_PLANT and t > last and db.decode_message(i, d, decode_choices=False)["State"] == 2]
-            # A period sends its Sensors frame before the Status that reports a new state, so a
-            # safe stop with none of the plant's periods after the last command was decided before
-            # that command reached it: the plant's verdict on a VM stall longer than its watchdog
-            # (judged at the stall's late periods), whose Sensors frame the controller answered
-            # just before the kill. Seen 2 ms after the last command in 1 of 50 trials on CI's
-            # machine on 2026-12-21 (the capture was not kept). The plant resumes on that
-            # command, so its stop for the kill is the next one, judged as in any trial.
-            if stops and plant_periods(rows, last, stops[0]) == 0:
+            safe, early = stop_for_the_kill(db, rows, last)
+            if early:
                 stopped_before.append(k)
-            safe = [t for t in stops if plant_periods(rows, last, t) >= 1]
         assert safe, f"trial {k} ({victim}): no safe state"
         if victim == "ctrl":
             # the safe stop by the fourth period after the last command (its status goes out
             # right after that period's Sensors frame)
             periods[k] = plant_periods(rows, last, safe[0])
         delays[victim].append(safe[0] - last)
-        gap = commands[-1][0] - max((t for t, _ in commands[:-1]), default=commands[-1][0])
-        seen[k] = (victim, safe[0] - last, commands[-1][1], gap)
+        # the last command up to `last` (a killed plant's controller sends zero commands after it)
+        upto = [(t, e) for t, e in commands if t <= last]
+        gap = upto[-1][0] - upto[-2][0] if len(upto) > 1 else 0.0
+        seen[k] = (victim, safe[0] - last, upto[-1][1] if upto else None, gap)
     report = []
     for victim, d in delays.items():
         d = sorted(d)
@@ -342,7 +348,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
         )
     report.append(f"controller tripped or plant in safe stop (a VM stall) before the kill: {len(already_safe)} trials {already_safe}")
     report.append(f"ctrl killed: the plant's periods (Sensors frames) until its safe stop: {dict(sorted(collections.Counter(periods.values()).items()))}")
-    report.append(f"ctrl killed: the plant stopped for a VM stall before the last command reached it, then for the kill: {len(stopped_before)} trials {stopped_before}")
+    report.append(f"ctrl killed: the plant stopped for a VM stall and resumed, then stopped for the kill: {len(stopped_before)} trials {stopped_before}")
     out("kill-trials.report").write_text("\n".join(report) + "\n")
     print("\n".join(report))
     assert len(already_safe) + len(stopped_before) <= len(kill_trials()) // 10, (already_safe, stopped_before)
@@ -360,6 +366,6 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     for victim, d in delays.items():
         off = {k: v for k, v in seen.items() if v[0] == victim and not 2.5 * PERIOD <= v[1] <= bound[victim]}
         assert not off, (victim, sorted(d), "trial: (victim, delay s, last command enabled, gap before it s)", off)
-    # at least one period by the choice of `safe` above (a stop with none was decided before the
-    # last command, and is counted in `stopped_before`)
+    # and at least one: the safe status goes out right after a period's Sensors frame, so a stop
+    # with none between the last command and it would be a stop before the plant's watchdog ran
     assert all(1 <= n <= 5 for n in periods.values()), periods
