@@ -87,6 +87,21 @@ fn combinations_that_do_not_fit_are_refused() {
         &args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &node1]),
         "CANopen identifier",
     );
+    // a sensor message on drive node 4's TPDO1 (0x184): the map's file is named, and what to change
+    let dbc = std::fs::read_to_string(repo_root().join("config/rig-sensors.dbc")).unwrap();
+    let on_tpdo = dbc.replace("BO_ 2566868993 RigPosition", "BO_ 388 RigPosition");
+    assert_ne!(on_tpdo, dbc, "the replacement took");
+    write(dir.path(), "rig-sensors.dbc", &on_tpdo);
+    let map = std::fs::read_to_string(repo_root().join("config/sensor-map-rig.toml")).unwrap();
+    let map = write(dir.path(), "map.toml", &map);
+    let run_with_map =
+        args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--sensor-map", &map]);
+    assert_usage_error("controller", &run_with_map, "sensor message RigPosition at 0x184 is a CANopen identifier");
+    assert_usage_error(
+        "controller",
+        &run_with_map,
+        &format!("other node ids in the drive configuration (sensor map: {map})"),
+    );
     // lock-step is the native protocol's
     assert_usage_error(
         "controller",

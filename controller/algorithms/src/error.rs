@@ -28,6 +28,11 @@ pub enum ControlError {
     /// overrode them).
     #[error("{0}")]
     NodeSettings(String),
+    /// A message of the sensor map takes a CANopen identifier of the CiA 402 drive or the master;
+    /// the text names the message and the identifier. Apart from [`Self::Config`] so that a
+    /// caller can name the map's file.
+    #[error("{0}")]
+    SensorMapIds(String),
     /// A robustness sweep's specification, draw, shard or merge is unusable; the text names the
     /// case or section and the key (`case \`load+2kN\`: plant: unknown field \`F_exx\``).
     #[error("sweep: {0}")]

@@ -822,8 +822,10 @@ fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> 
     }
     for m in sensors.messages() {
         if !m.extended && canopen.contains(&m.id) {
-            return Err(ControlError::Config(format!(
-                "sensor message {} at 0x{:03X} is a CANopen identifier of drive node {} or master node {}",
+            return Err(ControlError::SensorMapIds(format!(
+                "sensor message {} at 0x{:03X} is a CANopen identifier of drive node {} or master node {}: \
+                 give the message another identifier in the map's DBC, or choose other node ids in the drive \
+                 configuration",
                 m.name, m.id, drive.node_id, drive.master_node_id
             )));
         }

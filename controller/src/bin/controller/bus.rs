@@ -89,9 +89,13 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     )
     .map_err(|e| match e {
         // the node's own keys, [ids], [e2e] and [safety]: say where their values came from (the
-        // Config errors here are the drive's, the sensor map's and lock-step's, which no file of
-        // node settings holds)
+        // Config errors here are the drive's and lock-step's, which no file of node settings holds)
         ControlError::InvalidGain { what: "node" | "safety", .. } | ControlError::NodeSettings(_) => with_source(e),
+        // a sensor message on a CANopen identifier: the map's file is the one to change
+        ControlError::SensorMapIds(_) => match &args.drive.sensor_map {
+            Some(map) => usage(format!("{e} (sensor map: {})", map.display())),
+            None => usage(format!("{e} (the native sensor map)")),
+        },
         e => usage(e),
     })?;
     tracing::info!(
