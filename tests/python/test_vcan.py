@@ -93,9 +93,15 @@ def test_injected_frames_are_counted_and_the_loop_keeps_running():
     for kind in ["unknown_id", "wrong_length", "bad_crc"]:
         assert c[kind] >= 1, f"{kind}: {text}"
     assert c["wrong_sequence"] + c["repeated_counter"] >= 5, text
-    # 4 s of measured control time at 100 Hz, to the end despite the injection
+    # 4 s of measured control time at 100 Hz, to the end despite the injection: a step for each
+    # period but those the stalled plant caught up (their frames lost) or skipped, which its log
+    # counts (396 steps with 3 caught up and 1 skipped in a run on 2026-12-21), so a VM stall
+    # costs the bound nothing; and 3 for the last step's rounding at the end of the 4 s. The
+    # bound was 380: one stall of 0.2 s would have failed it.
     steps = int(re.search(r"steps=(\d+)", text).group(1))
-    assert 380 <= steps <= 420 and "trips=0" in text, text
+    plant = out("inject-plant.txt").read_text()
+    missed = sum(int(re.search(rf"\b{k}=(\d+)", plant).group(1)) for k in ["caught_up", "skipped"])
+    assert 400 - missed - 3 <= steps <= 420 and "trips=0" in text, (missed, text)
 
 
 def test_killing_the_plant_puts_the_controller_in_its_safe_state_within_three_periods(db):

@@ -426,8 +426,14 @@ def test_controller_starts_up_against_the_python_drive():
     assert rc("peer-drive-ctrl.rc") == "0", ctrl[-3000:]
     assert rc("peer-drive.rc") == "0", text("peer-drive.txt")[-3000:]
     assert "state disabled -> running" in ctrl, ctrl[-3000:]
-    # 3 s of control time at 20 Hz
-    assert log_value(ctrl, "steps") >= 55 and log_value(ctrl, "trips") == 0, ctrl[-1500:]
+    # 3 s of control time at 20 Hz: a step for each SYNC while the loop ran (a VM stall swallows
+    # SYNC ticks and steps alike: 60 and 60 in a run on 2026-12-21), and at least half of the 60.
+    # The bound was 55: stalls of 0.25 s in all would have failed it.
+    rows = frames("peer-drive.candump")
+    enabled = [t for t, d in std(rows, RPDO1) if rpdo(d)[0] == 0x000F]
+    syncs = sum(1 for t, _ in std(rows, SYNC) if enabled[0] <= t <= enabled[-1])
+    steps = log_value(ctrl, "steps")
+    assert steps >= max(30, syncs - 2) and log_value(ctrl, "trips") == 0, (steps, syncs, ctrl[-1500:])
     r = result("peer-drive.json")
     assert r["errors"] == [] and r["sdo_aborts"] == [], (r["errors"], r["sdo_aborts"])
     writes = [(w["index"], w["sub"], w["value"]) for w in r["sdo_writes"]]
@@ -454,7 +460,10 @@ def test_python_drive_capture_shows_the_controller_commanding_it():
     t_start, t_stop = nmt[1][0], nmt[2][0]
     rpdos = [(t, rpdo(d)) for t, d in std(rows, RPDO1)]
     enabled = [(t, v) for t, (cw, v) in rpdos if cw == 0x000F]
-    assert len(enabled) >= 55 and any(v != 0 for _, v in enabled), "controlword 0x000F with the loop's targets"
+    # one before each SYNC while the loop ran (63 against 60 SYNCs in a run on 2026-12-21; 55 was
+    # the bound, which VM stalls of 0.4 s in all would have failed)
+    syncs = sum(1 for t, _ in std(rows, SYNC) if enabled and enabled[0][0] <= t <= enabled[-1][0])
+    assert len(enabled) >= max(30, syncs - 2) and any(v != 0 for _, v in enabled), ("controlword 0x000F with the loop's targets", len(enabled), syncs)
     # the controller's own speed limit (100π rad/s = 30000 × 0.1 rpm) holds on the bus too
     assert all(abs(v) <= 30000 for _, v in enabled)
     # the end of the run: target 0, then disable operation (until the statusword confirms, when
