@@ -123,6 +123,11 @@ def plant_periods(rows, after, until):
     return sum(1 for t, i, _ in rows if i == SENSORS and after < t <= until)
 
 
+def commands_of(db, rows):
+    """(t, Enable) of each PumpCommand in a capture."""
+    return [(t, db.decode_message(COMMAND, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
+
+
 def stop_for_the_kill(db, rows, last_command):
     """A killed controller's capture: the plant's safe-stop statuses after the controller's last
     command (of any kind: the plant's watchdog counts every valid command) that came after its
@@ -143,7 +148,7 @@ def stop_for_the_kill(db, rows, last_command):
 
 def test_killing_the_controller_stops_the_pump_at_its_fourth_period(db):
     rows = frames("kill-ctrl.candump")
-    commands = [(t, db.decode_message(i, d, decode_choices=False)["Enable"] == 1) for t, i, d in rows if i == COMMAND]
+    commands = commands_of(db, rows)
     assert any(e for _, e in commands), "the controller never armed"
     last_command = max(t for t, _ in commands)
     stops, early = stop_for_the_kill(db, rows, last_command)
@@ -305,7 +310,6 @@ def kill_trials():
 
 
 def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
-    delays = {"plant": [], "ctrl": []}
     periods = {}
     already_safe = []
     # killed controllers whose plant stopped for a VM stall and resumed before its stop for the kill
@@ -314,8 +318,7 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
     seen = {}
     for k, victim in kill_trials():
         rows = frames(f"trial-{k}-{victim}.candump")
-        enabled = lambda d: db.decode_message(COMMAND, d, decode_choices=False)["Enable"] == 1  # noqa: E731
-        commands = [(t, enabled(d)) for t, i, d in rows if i == COMMAND]
+        commands = commands_of(db, rows)
         assert any(e for _, e in commands), f"trial {k}: the controller never armed"
         if victim == "plant":
             last = max(t for t, i, _ in rows if i == SENSORS)
@@ -340,11 +343,12 @@ def test_killing_either_process_gives_the_safe_state_in_every_trial(db):
             # the safe stop by the fourth period after the last command (its status goes out
             # right after that period's Sensors frame)
             periods[k] = plant_periods(rows, last, safe[0])
-        delays[victim].append(safe[0] - last)
         # the last command up to `last` (a killed plant's controller sends zero commands after it)
         upto = [(t, e) for t, e in commands if t <= last]
         gap = upto[-1][0] - upto[-2][0] if len(upto) > 1 else 0.0
         seen[k] = (victim, safe[0] - last, upto[-1][1] if upto else None, gap)
+    # the delays, by victim
+    delays = {v: [s[1] for s in seen.values() if s[0] == v] for v in ["plant", "ctrl"]}
     report = []
     for victim, d in delays.items():
         d = sorted(d)

@@ -415,6 +415,13 @@ def expected_startup_writes():
     return writes + [(0x6060, 0, mode), (0x60FF, 0, 0)]
 
 
+def syncs_while_enabled(rows, enabled_times):
+    """SYNC frames from the first RPDO with the enable controlword to the last: the loop's periods."""
+    if not enabled_times:
+        return 0
+    return sum(1 for t, _ in std(rows, SYNC) if enabled_times[0] <= t <= enabled_times[-1])
+
+
 def stop_tail(rpdos):
     """The RPDOs from the last one with the enable controlword: the run's stop."""
     last_enable = max(k for k, (cw, _) in enumerate(rpdos) if cw == 0x000F)
@@ -430,8 +437,7 @@ def test_controller_starts_up_against_the_python_drive():
     # SYNC ticks and steps alike: 60 and 60 in a run on 2026-12-21), and at least half of the 60.
     # The bound was 55: stalls of 0.25 s in all would have failed it.
     rows = frames("peer-drive.candump")
-    enabled = [t for t, d in std(rows, RPDO1) if rpdo(d)[0] == 0x000F]
-    syncs = sum(1 for t, _ in std(rows, SYNC) if enabled[0] <= t <= enabled[-1])
+    syncs = syncs_while_enabled(rows, [t for t, d in std(rows, RPDO1) if rpdo(d)[0] == 0x000F])
     steps = log_value(ctrl, "steps")
     assert steps >= max(30, syncs - 2) and log_value(ctrl, "trips") == 0, (steps, syncs, ctrl[-1500:])
     r = result("peer-drive.json")
@@ -462,7 +468,7 @@ def test_python_drive_capture_shows_the_controller_commanding_it():
     enabled = [(t, v) for t, (cw, v) in rpdos if cw == 0x000F]
     # one before each SYNC while the loop ran (63 against 60 SYNCs in a run on 2026-12-21; 55 was
     # the bound, which VM stalls of 0.4 s in all would have failed)
-    syncs = sum(1 for t, _ in std(rows, SYNC) if enabled and enabled[0][0] <= t <= enabled[-1][0])
+    syncs = syncs_while_enabled(rows, [t for t, _ in enabled])
     assert len(enabled) >= max(30, syncs - 2) and any(v != 0 for _, v in enabled), ("controlword 0x000F with the loop's targets", len(enabled), syncs)
     # the controller's own speed limit (100π rad/s = 30000 × 0.1 rpm) holds on the bus too
     assert all(abs(v) <= 30000 for _, v in enabled)
