@@ -123,12 +123,15 @@ pub(crate) struct CompiledMessage {
     pub e2e_signals: Vec<SignalLayout>,
 }
 
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(crate) struct Compiled {
     pub origin: String,
     pub dbc: String,
     pub messages: Vec<CompiledMessage>,
     pub bindings: Vec<RoleBinding>,
+    /// Built by [`SensorMap::native`]: its `Sensors` identifier is the node's `[ids] sensors`,
+    /// not a DBC of the user's.
+    pub native: bool,
 }
 
 impl Compiled {
@@ -184,8 +187,9 @@ impl SensorMap {
         NATIVE
             .get_or_init(|| {
                 // both texts are compiled in and a unit test parses them
-                SensorMap::parse(NATIVE_MAP, NATIVE_DBC, "config/sensor-map-native.toml")
-                    .expect("the native sensor map parses")
+                let map = SensorMap::parse(NATIVE_MAP, NATIVE_DBC, "config/sensor-map-native.toml")
+                    .expect("the native sensor map parses");
+                SensorMap { inner: Arc::new(Compiled { native: true, ..(*map.inner).clone() }) }
             })
             .clone()
     }
@@ -221,6 +225,7 @@ impl SensorMap {
             dbc: self.inner.dbc.clone(),
             messages,
             bindings: self.inner.bindings.clone(),
+            native: self.inner.native,
         };
         Ok(SensorMap { inner: Arc::new(inner) })
     }
@@ -245,8 +250,16 @@ impl SensorMap {
             dbc: self.inner.dbc.clone(),
             messages,
             bindings: self.inner.bindings.clone(),
+            native: self.inner.native,
         };
         Ok(SensorMap { inner: Arc::new(inner) })
+    }
+
+    /// Whether this is the native protocol's map ([`SensorMap::native`] or
+    /// [`SensorMap::native_at`]), whose `Sensors` identifier a node's settings choose, rather than
+    /// a map loaded from the user's files (the shipped `config/sensor-map-native.toml` among them).
+    pub fn is_native(&self) -> bool {
+        self.inner.native
     }
 
     /// The messages the map listens to and sends, in the order the encoder sends them (the
@@ -667,7 +680,7 @@ fn compile(file: MapFile, dbc_text: &str, origin: String, dbc_name: String) -> R
             return Err(duplicate_id(&a.info.name, &b.info));
         }
     }
-    Ok(SensorMap { inner: Arc::new(Compiled { origin, dbc: dbc_name, messages, bindings }) })
+    Ok(SensorMap { inner: Arc::new(Compiled { origin, dbc: dbc_name, messages, bindings, native: false }) })
 }
 
 #[cfg(test)]
@@ -688,6 +701,11 @@ mod tests {
         assert_eq!(e2e.max_delta_counter, 3);
         assert_eq!(map.binding(Role::P2).scale, 1e5);
         assert_eq!(map.binding(Role::Position).signal, "Position");
+        // the node's own map, moved or not; the same text loaded as a user's file is not
+        assert!(map.is_native());
+        assert!(SensorMap::native_at(0x123).unwrap().is_native());
+        assert!(SensorMap::native().with_max_delta_counter(2).unwrap().is_native());
+        assert!(!SensorMap::parse(NATIVE_MAP, NATIVE_DBC, "config/sensor-map-native.toml").unwrap().is_native());
     }
 
     #[test]

@@ -96,12 +96,12 @@ fn combinations_that_do_not_fit_are_refused() {
     let map = write(dir.path(), "map.toml", &map);
     let run_with_map =
         args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--sensor-map", &map]);
-    assert_usage_error("controller", &run_with_map, "sensor message RigPosition at 0x184 is a CANopen identifier");
     assert_usage_error(
         "controller",
         &run_with_map,
-        &format!("other node ids in the drive configuration (sensor map: {map})"),
+        &format!("--sensor-map {map}: sensor message RigPosition at 0x184 is a CANopen identifier"),
     );
+    assert_usage_error("controller", &run_with_map, "or choose other node ids in the drive configuration");
     // lock-step is the native protocol's
     assert_usage_error(
         "controller",
@@ -148,6 +148,8 @@ fn a_node_setting_out_of_range_names_where_it_came_from() {
         ("stroke.toml", "[safety]\nstroke_min_m = 0.4\nstroke_max_m = 0.3\n", "[safety] stroke_min_m = 0.4", "native"),
         ("span.toml", "[safety]\nstroke_min_m = 0.2\n", "outside the [safety] stroke limits", "native"),
         ("drive-ids.toml", "[ids]\nstatus_controller = 0x704\n", "[ids] status_controller = 0x704", "cia402"),
+        // the native sensor map's identifier is the file's [ids] sensors, not a DBC's
+        ("sensors-id.toml", "[ids]\nsensors = 0x184\n", "[ids] sensors = 0x184 is a CANopen identifier", "cia402"),
     ] {
         let file = ehps_integration_tests::write_file(dir.path(), name, text);
         let args: Vec<String> =

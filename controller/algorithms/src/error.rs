@@ -28,9 +28,10 @@ pub enum ControlError {
     /// overrode them).
     #[error("{0}")]
     NodeSettings(String),
-    /// A message of the sensor map takes a CANopen identifier of the CiA 402 drive or the master;
-    /// the text names the message and the identifier. Apart from [`Self::Config`] so that a
-    /// caller can name the map's file.
+    /// A message of the user's sensor map takes a CANopen identifier of the CiA 402 drive or the
+    /// master; the text names the message and the identifier. Apart from [`Self::Config`] so that
+    /// a caller can name the map's file. (The native map's `Sensors` on one is a
+    /// [`Self::NodeSettings`] error: its identifier is the node's `[ids] sensors`.)
     #[error("{0}")]
     SensorMapIds(String),
     /// A robustness sweep's specification, draw, shard or merge is unusable; the text names the

@@ -821,6 +821,14 @@ fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> 
         }
     }
     for m in sensors.messages() {
+        if !m.extended && canopen.contains(&m.id) && sensors.is_native() {
+            // the native map's identifier is the node's own `[ids] sensors`: no DBC of the user's
+            return Err(ControlError::NodeSettings(format!(
+                "[ids] sensors = 0x{:03X} is a CANopen identifier of drive node {} or master node {}: \
+                 move it in [ids] or choose other node ids in the drive configuration",
+                m.id, drive.node_id, drive.master_node_id
+            )));
+        }
         if !m.extended && canopen.contains(&m.id) {
             return Err(ControlError::SensorMapIds(format!(
                 "sensor message {} at 0x{:03X} is a CANopen identifier of drive node {} or master node {}: \

@@ -91,10 +91,11 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
         // the node's own keys, [ids], [e2e] and [safety]: say where their values came from (the
         // Config errors here are the drive's and lock-step's, which no file of node settings holds)
         ControlError::InvalidGain { what: "node" | "safety", .. } | ControlError::NodeSettings(_) => with_source(e),
-        // a sensor message on a CANopen identifier: the map's file is the one to change
+        // a message of the user's sensor map on a CANopen identifier: the map's file is the one
+        // to change, named as when it does not load (the native map's is a NodeSettings error)
         ControlError::SensorMapIds(_) => match &args.drive.sensor_map {
-            Some(map) => usage(format!("{e} (sensor map: {})", map.display())),
-            None => usage(format!("{e} (the native sensor map)")),
+            Some(map) => usage(format!("--sensor-map {}: {e}", map.display())),
+            None => usage(e),
         },
         e => usage(e),
     })?;
