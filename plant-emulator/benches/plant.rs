@@ -1,4 +1,4 @@
-//! Plant benchmarks: one RK4 step (target ≤ 150 ns), 20 s of simulated time open loop, and the
+//! Plant benchmarks: one RK4 step (issue 12 asks ≤ 100 ns; the README says why it is not), 20 s of simulated time open loop, and the
 //! latency of the libm and divider operations whose chains bound the step.
 //! `cargo bench -p ehps-plant --bench plant`
 #![allow(missing_docs)] // criterion_group! generates undocumented items
@@ -27,7 +27,8 @@ fn bench_step(c: &mut Criterion) {
 
 /// The latency floor under the step: a chain of 100 dependent libm `tanh`, `sqrt` or divisions
 /// (each after an add, as in the model), per operation. The step's friction chain runs four
-/// dependent tanh calls, its orifices four sqrt → sqrt → division chains, one per RK4 stage.
+/// dependent tanh calls, its orifices four sqrt → sqrt → division chains, one per RK4 stage; the
+/// tanh calls are slow only where |v/v_s| < 22 (`tanh_chain` against `tanh_chain_saturated`).
 fn bench_latency_floor(c: &mut Criterion) {
     const CHAIN: usize = 100;
     let mut group = c.benchmark_group("floor");
@@ -37,6 +38,17 @@ fn bench_latency_floor(c: &mut Criterion) {
             let mut x = black_box(0.3f64);
             for _ in 0..CHAIN {
                 x = (x + 0.01).tanh();
+            }
+            x
+        })
+    });
+    // the same chain where tanh rounds to ±1 (|argument| ≥ 22, as |v| ≥ 22 mm/s gives in the
+    // friction): glibc returns without its expm1, so the friction chain is long only near v = 0
+    group.bench_function("tanh_chain_saturated", |b| {
+        b.iter(|| {
+            let mut x = black_box(0.3f64);
+            for _ in 0..CHAIN {
+                x = (x + 30.0).tanh();
             }
             x
         })
