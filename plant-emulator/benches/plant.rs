@@ -1,5 +1,6 @@
-//! Plant benchmarks: one RK4 step (issue 12 asks ≤ 100 ns; the README says why it is not), 20 s of simulated time open loop, and the
-//! latency of the libm and divider operations whose chains bound the step.
+//! Plant benchmarks: one RK4 step (issue 12 asks ≤ 100 ns; the README's "What bounds the step"
+//! says why it is not), 20 s of simulated time open loop, and the latency of the libm and divider
+//! operations whose chains bound the step.
 //! `cargo bench -p ehps-plant --bench plant`
 #![allow(missing_docs)] // criterion_group! generates undocumented items
 
