@@ -72,7 +72,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         config.rate_hz = r;
     }
     config.lockstep |= args.lockstep;
-    let plant = Plant::new(Model::new(params).map_err(usage)?);
+    let plant = Plant::new(checked_model(params)?);
     if let Some(drive) = args.drive.drive_config()? {
         return run_canopen_rig(args, plant, config, &drive);
     }
@@ -139,6 +139,14 @@ fn node_settings_source(args: &RunArgs) -> String {
     ehps_cli::settings_source(args.node_config.as_deref(), &[("--rate", args.rate.map(|r| r.to_string()))])
 }
 
+/// The model of `params`, refused (exit 2) when a parameter is not physical or makes the model
+/// too stiff for the fixed step.
+fn checked_model(params: PlantParams) -> anyhow::Result<Model> {
+    let model = Model::new(params).map_err(usage)?;
+    model.check_fixed_step(DEFAULT_STEP_S).map_err(usage)?;
+    Ok(model)
+}
+
 /// Loads plant parameters: defaults, overridden by the TOML file when given.
 fn load_params(path: Option<&Path>) -> anyhow::Result<PlantParams> {
     load_or_default(path, "plant parameters", PlantParams::from_toml)
@@ -147,7 +155,7 @@ fn load_params(path: Option<&Path>) -> anyhow::Result<PlantParams> {
 fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Path>) -> anyhow::Result<()> {
     let params = load_params(params)?;
     let f_ext_n = params.f_ext_n;
-    let model = Model::new(params).map_err(usage)?;
+    let model = checked_model(params)?;
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
     let file = ehps_cli::create_output_file(output)?;

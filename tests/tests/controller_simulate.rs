@@ -114,6 +114,8 @@ fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
         (vec!["--gains".into(), write("g2.toml", "[bsmc.gains]\nlambda = 0.0\n")], "lambda"),
         (vec!["--gains".into(), write("g3.toml", "[proposed.rbf]\ngama_f = 1.0\n")], "gama_f"),
         (vec!["--plant".into(), write("p.toml", "m = -5.0\n")], "`m`"),
+        (vec!["--plant".into(), write("p-light.toml", "m = 5.0\n")], "plant: parameters too stiff"),
+        (vec!["--plant".into(), write("p-leak.toml", "C_Li = 1.0\n")], "the leakage alone is too fast"),
         (vec!["--algorithm".into(), "lqr".into()], "lqr"),
     ];
     for (extra, needle) in cases {

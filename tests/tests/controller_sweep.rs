@@ -164,9 +164,11 @@ fn bad_specs_and_arguments_exit_2_naming_the_problem() {
     write_file(dir, "base.toml", BASE);
     let out = dir.join("out").to_str().unwrap().to_string();
     let good = write_file(dir, "good.toml", SPEC);
-    let cases: [(&str, String, &[&str]); 6] = [
+    let cases: [(&str, String, &[&str]); 7] = [
         ("unknown-plant.toml", SPEC.replace("F_ext = 2000.0", "F_exx = 2000.0"), &["load+2kN", "F_exx"]),
         ("bad-value.toml", SPEC.replace("F_ext = 2000.0", "m = -5.0"), &["load+2kN", "`m`"]),
+        // physical, but too light for the fixed step: refused before the first run
+        ("too-stiff.toml", SPEC.replace("F_ext = 2000.0", "m = 5.0"), &["load+2kN", "parameters too stiff", "v_s"]),
         ("unknown-key.toml", SPEC.replace("kind = \"tracking\"", "kind = \"tracking\"\nspeed = 1"), &["speed"]),
         (
             "bad-dist.toml",

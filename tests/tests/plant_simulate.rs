@@ -67,13 +67,23 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
         (vec![good_csv.clone(), "--params".into(), write("p1.toml", "beta = 1.0\n")], "unknown field `beta`"),
         (vec![good_csv.clone(), "--params".into(), write("p2.toml", "m = 0.0\n")], "`m`"),
         (vec![good_csv.clone(), "--params".into(), write("p3.toml", "L = -0.5\n")], "`L`"),
-        (vec![good_csv, "--params".into(), write("p4.toml", "beta_e = [1]\n")], "beta_e"),
+        (vec![good_csv.clone(), "--params".into(), write("p4.toml", "beta_e = [1]\n")], "beta_e"),
+        // physical values the fixed step cannot follow: refused before the first row, with the fix
+        (
+            vec![good_csv.clone(), "--params".into(), write("p5.toml", "m = 5.0\n")],
+            "raise v_s to at least 0.001857 m/s",
+        ),
+        (vec![good_csv, "--params".into(), write("p6.toml", "beta_e = 1.6e9\n")], "raise dp_tr to at least 14480 Pa"),
     ];
     for (extra, needle) in cases {
         let mut args = vec!["simulate".to_string(), "--output".into(), out.clone(), "--input".into()];
         args.extend(extra);
         assert_usage_error("plant-emulator", &args, needle);
     }
+    // the emulator on a bus refuses the same parameters before it opens the bus
+    let light = write("p7.toml", "m = 5.0\n");
+    let args: Vec<String> = ["run", "--bus", "nosuchcan8", "--params", &light].iter().map(|s| s.to_string()).collect();
+    assert_usage_error("plant-emulator", &args, "parameters too stiff");
 }
 
 /// An output that cannot be written (`/dev/full`) stops the run at the first rows that do not

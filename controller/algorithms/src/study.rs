@@ -270,6 +270,7 @@ impl<'a> PlantLeg<'a> {
     pub fn new(setup: &'a StudySetup) -> Result<Self, ControlError> {
         let scenario = &setup.scenario;
         let model = Model::new(setup.plant.clone()).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
+        model.check_fixed_step(DEFAULT_STEP_S).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
         scenario.validate(setup.plant.l_m)?;
         let per_period = scenario.plant_steps_per_period()?;
         let delay = scenario.delay_periods as usize;
@@ -405,19 +406,20 @@ mod tests {
         m
     }
 
-    /// A plant whose β_e was typed in the wrong unit diverges within 14 ms: the run says so
+    /// A plant whose β_e was typed in the wrong unit would diverge within 14 ms (the plant's own
+    /// tests show it): the run refuses it before its first step, saying which mode is too fast,
     /// instead of returning NaN figures (which the sweep could only call "non-finite").
     #[test]
-    fn a_diverging_plant_ends_the_run_with_an_error_that_says_so() {
+    fn a_plant_too_stiff_for_the_step_is_refused_before_the_run() {
         let mut setup = StudySetup::paper();
         setup.plant.beta_e_pa = 1.0e15;
         setup.scenario.duration_s = 0.5;
-        match run(AlgorithmId::Pid, &setup, |_| {}, |_| {}) {
-            Err(ControlError::Plant(ehps_plant_model::PlantError::Diverged { t_s, state })) => {
-                assert!(t_s > 0.0 && t_s < 0.5 && !state.is_finite(), "{t_s} {state:?}");
-            }
+        let mut rows = 0;
+        match run(AlgorithmId::Pid, &setup, |_| rows += 1, |_| {}) {
+            Err(ControlError::Config(e)) => assert!(e.starts_with("plant: parameters too stiff"), "{e}"),
             other => panic!("{other:?}"),
         }
+        assert_eq!(rows, 0);
         setup.plant = PlantParams::default();
         assert!(run(AlgorithmId::Pid, &setup, |_| {}, |_| {}).is_ok());
     }

@@ -33,6 +33,30 @@ pub enum PlantError {
         /// That state.
         state: crate::PlantState,
     },
+    /// The parameters make a mode of the model faster than the fixed RK4 step can follow
+    /// ([`crate::Model::check_fixed_step`]), found before a run: past that the step does not slow
+    /// the dynamics down, it makes them up.
+    #[error(
+        "parameters too stiff for the fixed {} ms RK4 step: {mode} is {rate:.3e} {unit}, and h·rate = {} where RK4 \
+         follows up to {limit}: {advice}",
+        h_s * 1e3, short(*h_rate)
+    )]
+    TooStiff {
+        /// Which mode, with its formula in the model page's names.
+        mode: String,
+        /// Its rate at its fastest over the stroke (1/s, or rad/s for an oscillation).
+        rate: f64,
+        /// The unit of `rate`.
+        unit: &'static str,
+        /// The step, s.
+        h_s: f64,
+        /// h·rate.
+        h_rate: f64,
+        /// RK4's bound for such a mode (2.78 for a decay, 2.82 for an oscillation).
+        limit: f64,
+        /// The parameter to change, with the value that passes where one does.
+        advice: String,
+    },
     /// An input CSV is malformed.
     #[error("line {line}: {reason}")]
     Csv {
@@ -41,4 +65,13 @@ pub enum PlantError {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// A ratio for a message: two decimals, or three significant digits when it is large.
+fn short(x: f64) -> String {
+    if x.abs() < 1000.0 {
+        format!("{x:.2}")
+    } else {
+        format!("{x:.3e}")
+    }
 }

@@ -3,7 +3,8 @@
 //!
 //! What it does: holds the parameters under the model page's names ([`PlantParams`], overridable
 //! from TOML and validated), the dynamics as a derivative function ([`Model::derivative`]), a fixed
-//! step RK4 integrator with end stops ([`Plant`]), the sensor model that the emulator puts on the
+//! step RK4 integrator with end stops ([`Plant`]) and the check that a parameter set is within its
+//! reach ([`Model::check_fixed_step`]), the sensor model that the emulator puts on the
 //! bus ([`SensorModel`]), the open-loop run of `plant-emulator simulate` ([`open_loop`]) and the
 //! emulator's bus node, a state machine handed frames and times ([`node`]).
 //!
@@ -23,9 +24,11 @@ pub mod node;
 pub mod open_loop;
 mod params;
 mod sensor;
+mod stiffness;
 
 pub use error::PlantError;
 pub use integrator::{rk4_step, saturate, steps_per_period, Plant, DEFAULT_STEP_S, MIN_RATE_HZ};
 pub use model::{ChamberTerms, Model, PlantState};
 pub use params::PlantParams;
 pub use sensor::{SensorConfig, SensorModel};
+pub use stiffness::{RK4_IMAGINARY_AXIS_LIMIT, RK4_REAL_AXIS_LIMIT};

@@ -68,13 +68,15 @@ pub struct PlantParams {
     /// P_t, and it is not recomputed when only P_t is overridden).
     #[serde(rename = "P_rv")]
     pub p_rv_pa: f64,
-    /// Laminar transition of the orifice law dp_tr.
+    /// Laminar transition of the orifice law dp_tr: a regularisation for the fixed step, which a
+    /// stiffer oil or larger valves may need raised ([`crate::Model::check_fixed_step`] says how far).
     #[serde(rename = "dp_tr")]
     pub dp_tr_pa: f64,
     /// Internal leakage coefficient C_Li, chamber 1 → 2.
     #[serde(rename = "C_Li")]
     pub c_li_m3_per_s_pa: f64,
-    /// Coulomb friction smoothing v_s.
+    /// Coulomb friction smoothing v_s: tanh(v/v_s) for sign(v), which a lighter piston may need
+    /// raised ([`crate::Model::check_fixed_step`] says how far).
     #[serde(rename = "v_s")]
     pub v_s_m_per_s: f64,
     /// Constant external load F_ext (scenarios may replace it with a profile).

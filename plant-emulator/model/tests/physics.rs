@@ -141,3 +141,41 @@ fn initial_state_balances_the_pressure_forces() {
     assert!(s.load_force_n(p.model()).abs() < 1e-9);
     assert_eq!((s.x_m, s.v_m_s, s.p1_pa), (0.25, 0.0, 1.0e5));
 }
+
+/// The largest position error of the fixed 0.1 ms step against a step 100× finer, over 3 s: a
+/// slow 0.3 V sine (the velocity through zero, where the friction is fastest), then 10 V from
+/// t = 1 s into the top stop (a chamber small and its check valve open).
+fn error_against_a_finer_step_m(params: &PlantParams) -> f64 {
+    let mut coarse = Plant::new(Model::new(params.clone()).unwrap());
+    let mut fine = Plant::new(Model::new(params.clone()).unwrap());
+    let mut worst = 0.0f64;
+    for i in 0..30_000 {
+        let t = i as f64 * DEFAULT_STEP_S;
+        let u = 0.3 * (2.0 * std::f64::consts::PI * t / 1.5).sin() + if t > 1.0 { 10.0 } else { 0.0 };
+        let a = coarse.step(u, 0.0, DEFAULT_STEP_S);
+        for _ in 0..100 {
+            fine.step(u, 0.0, DEFAULT_STEP_S / 100.0);
+        }
+        worst = worst.max((a.x_m - fine.state().x_m).abs());
+    }
+    worst
+}
+
+/// `Model::check_fixed_step` marks where the step stops following the physics: for the
+/// friction, its bound is m = 9.28 kg with the default b2 and v_s. Just inside it the step is
+/// within 0.1 µm of a 100× finer one (the sensor's resolution is 1 µm); outside it, it is not.
+#[test]
+fn the_stiffness_bound_is_where_the_step_stops_following() {
+    let at = |m_kg: f64| PlantParams { m_kg, ..PlantParams::default() };
+    let check = |p: &PlantParams| Model::new(p.clone()).unwrap().check_fixed_step(DEFAULT_STEP_S);
+    assert!(check(&at(9.5)).is_ok());
+    let inside = error_against_a_finer_step_m(&at(9.5));
+    assert!(inside < 1e-7, "m = 9.5 kg: {inside} m");
+    for m_kg in [8.0, 5.0] {
+        assert!(check(&at(m_kg)).is_err());
+        let outside = error_against_a_finer_step_m(&at(m_kg));
+        assert!(outside > 5e-7, "m = {m_kg} kg: {outside} m");
+    }
+    let defaults = error_against_a_finer_step_m(&PlantParams::default());
+    assert!(defaults < 1e-6, "defaults: {defaults} m");
+}

@@ -1,0 +1,249 @@
+//! Whether the fixed RK4 step can follow a model at all, checked before a run.
+//!
+//! RK4 is stable on dy/dt = λ·y while h·λ stays inside its stability region: down to
+//! h·λ ≈ −2.785 on the real axis, and |h·ω| ≤ 2·√2 for an undamped oscillation. Past it the step
+//! does not slow the dynamics down, it makes them up: a piston of 5 kg with the default Coulomb
+//! smoothing integrates without a NaN, but its velocity near zero is off by 1.6 mm/s and its
+//! position by 22 µm against a step 100× finer (README, "The plant"), and further out the state
+//! leaves the finite numbers. So a run checks, from the parameters alone, the model's fastest
+//! rates at their worst over the stroke (each linearised where it is fastest) and refuses one that
+//! the step cannot follow, naming the parameter to change. The run-time check for a non-finite
+//! state stays for what this linear check cannot see.
+
+use crate::{Model, PlantError};
+
+/// The largest h·λ of a real decaying mode RK4 integrates stably (the region reaches 2.785).
+pub const RK4_REAL_AXIS_LIMIT: f64 = 2.78;
+/// The largest h·ω of an undamped oscillation RK4 integrates stably (2·√2 = 2.828).
+pub const RK4_IMAGINARY_AXIS_LIMIT: f64 = 2.82;
+
+/// The orifice law's largest slope dQ/dΔp per unit of C_d·A·sqrt(2/ρ): at Δp = 0, where
+/// Δp/(Δp² + dp_tr²)^(1/4) has the slope 1/sqrt(dp_tr), the laminar end of the regularised law.
+fn orifice_slope_per_k_area(dp_tr_pa: f64) -> f64 {
+    1.0 / dp_tr_pa.sqrt()
+}
+
+impl Model {
+    /// The fastest decay of the chamber pressures at piston position `x_m`: the 2×2 block of
+    /// the Jacobian in (p1, p2), with a valve open at its laminar slope on each chamber (the
+    /// larger of A_cv and A_rv, at most one of which is open) and the leakage between them, 1/s.
+    fn pressure_rate_per_s(&self, x_m: f64, dp_tr_pa: f64) -> f64 {
+        let p = &self.params;
+        let v1 = p.v10_m3 + self.a1_m2 * x_m;
+        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
+        let valve = p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(dp_tr_pa);
+        let (a1, a2) = (p.beta_e_pa * valve / v1, p.beta_e_pa * valve / v2);
+        let (c1, c2) = (p.beta_e_pa * p.c_li_m3_per_s_pa / v1, p.beta_e_pa * p.c_li_m3_per_s_pa / v2);
+        // eigenvalues of −[[a1 + c1, −c1], [−c2, a2 + c2]]: real, the larger magnitude taken
+        let (trace, det) = (a1 + c1 + a2 + c2, (a1 + c1) * (a2 + c2) - c1 * c2);
+        (trace + (trace * trace - 4.0 * det).max(0.0).sqrt()) / 2.0
+    }
+
+    /// The oil columns' natural frequency with the piston at `x_m`,
+    /// sqrt(β_e/m · (A1²/V1 + A2²/V2)), rad/s.
+    fn hydraulic_frequency_rad_s(&self, x_m: f64) -> f64 {
+        let p = &self.params;
+        let v1 = p.v10_m3 + self.a1_m2 * x_m;
+        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
+        (p.beta_e_pa / p.m_kg * (self.a1_m2 * self.a1_m2 / v1 + self.a2_m2 * self.a2_m2 / v2)).sqrt()
+    }
+
+    /// Refuses a model the fixed step `h_s` cannot follow: the smoothed Coulomb friction near
+    /// v = 0, the chamber pressures' relaxation through the valves and the leakage, and the oil
+    /// columns' oscillation, each at its fastest over the stroke (the pressure and oscillation
+    /// terms are convex in x, so at an end). The error names the mode and what to change.
+    pub fn check_fixed_step(&self, h_s: f64) -> Result<(), PlantError> {
+        let p = &self.params;
+        let ends = [0.0, p.l_m];
+        let friction = (p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / p.m_kg;
+        if h_s * friction > RK4_REAL_AXIS_LIMIT {
+            // the v_s at which the friction's rate is at the limit, if the viscous part leaves room
+            let room = p.m_kg * RK4_REAL_AXIS_LIMIT / h_s - p.b1_n_s_per_m;
+            let advice = if room > 0.0 {
+                format!(
+                    "raise v_s to at least {} m/s (the smoothing of sign(v), not a property of the rig), or check \
+                     m (kg) and b2 (N)",
+                    round_up(p.b2_n / room)
+                )
+            } else {
+                "check m (kg) and b1 (N·s/m): the viscous friction alone is too fast".to_string()
+            };
+            return Err(too_stiff("the smoothed Coulomb friction near v = 0, (b1 + b2/v_s)/m", friction, h_s, advice));
+        }
+        let (x_worst, pressure) = ends
+            .iter()
+            .map(|&x| (x, self.pressure_rate_per_s(x, p.dp_tr_pa)))
+            .fold((0.0, 0.0), |worst, this| if this.1 > worst.1 { this } else { worst });
+        if h_s * pressure > RK4_REAL_AXIS_LIMIT {
+            let advice = match self.dp_tr_to_follow(x_worst, h_s) {
+                Some(dp_tr) => format!(
+                    "raise dp_tr to at least {} Pa (the orifice law's laminar regularisation, not a property of \
+                     the rig), or check beta_e (Pa), A_cv and A_rv (m²)",
+                    round_up(dp_tr)
+                ),
+                None => "check C_Li (m³/(s·Pa)) and beta_e (Pa): the leakage alone is too fast".to_string(),
+            };
+            let mode = format!(
+                "the chamber pressures' relaxation at x = {x_worst} m (the valves' laminar flow near Δp = 0 and the \
+                 leakage C_Li)"
+            );
+            return Err(too_stiff(&mode, pressure, h_s, advice));
+        }
+        let omega = ends.iter().map(|&x| self.hydraulic_frequency_rad_s(x)).fold(0.0, f64::max);
+        if h_s * omega > RK4_IMAGINARY_AXIS_LIMIT {
+            return Err(PlantError::TooStiff {
+                mode: "the oil columns' natural frequency, sqrt(beta_e/m·(A1²/V1 + A2²/V2))".into(),
+                rate: omega,
+                unit: "rad/s",
+                h_s,
+                h_rate: h_s * omega,
+                limit: RK4_IMAGINARY_AXIS_LIMIT,
+                advice: "check beta_e (Pa), m (kg), V10 and V20 (m³)".into(),
+            });
+        }
+        Ok(())
+    }
+
+    /// The smallest dp_tr at which the pressures at `x_m` are within the limit, or `None` when
+    /// the leakage alone is beyond it (the rate falls as dp_tr grows, towards the leakage's).
+    fn dp_tr_to_follow(&self, x_m: f64, h_s: f64) -> Option<f64> {
+        let within = |dp_tr: f64| h_s * self.pressure_rate_per_s(x_m, dp_tr) <= RK4_REAL_AXIS_LIMIT * 0.999;
+        let mut hi = self.params.dp_tr_pa;
+        for _ in 0..200 {
+            if within(hi) {
+                break;
+            }
+            hi *= 2.0;
+        }
+        if !within(hi) {
+            return None;
+        }
+        let mut lo = self.params.dp_tr_pa;
+        for _ in 0..100 {
+            let mid = (lo + hi) / 2.0;
+            if within(mid) {
+                hi = mid;
+            } else {
+                lo = mid;
+            }
+        }
+        Some(hi)
+    }
+}
+
+fn too_stiff(mode: &str, rate: f64, h_s: f64, advice: String) -> PlantError {
+    PlantError::TooStiff {
+        mode: mode.into(),
+        rate,
+        unit: "1/s",
+        h_s,
+        h_rate: h_s * rate,
+        limit: RK4_REAL_AXIS_LIMIT,
+        advice,
+    }
+}
+
+/// `x` (positive) rounded up to four significant digits and written out, so that an advised value
+/// passes as printed: 0.001262, 14480.
+fn round_up(x: f64) -> String {
+    let exponent = x.log10().floor();
+    let unit = 10f64.powf(exponent - 3.0);
+    let decimals = (3.0 - exponent).max(0.0) as usize;
+    format!("{:.*}", decimals, (x / unit).ceil() * unit)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{PlantParams, DEFAULT_STEP_S};
+
+    fn check(params: PlantParams) -> Result<(), PlantError> {
+        Model::new(params).unwrap().check_fixed_step(DEFAULT_STEP_S)
+    }
+
+    fn advice(e: PlantError) -> String {
+        match e {
+            PlantError::TooStiff { advice, .. } => advice,
+            other => panic!("{other:?}"),
+        }
+    }
+
+    /// The number after "at least" in an advice.
+    fn advised(advice: &str) -> f64 {
+        advice.split("at least ").nth(1).and_then(|s| s.split(' ').next()).unwrap().parse().unwrap()
+    }
+
+    #[test]
+    fn advised_values_are_rounded_up_and_written_out() {
+        assert_eq!(round_up(0.00126199), "0.001262");
+        assert_eq!(round_up(14471.3), "14480");
+        assert_eq!(round_up(2.5), "2.500");
+        assert_eq!(round_up(123456.0), "123500");
+    }
+
+    #[test]
+    fn the_defaults_and_the_named_robustness_cases_pass() {
+        let d = PlantParams::default;
+        for p in [
+            d(),
+            PlantParams { b2_n: 516.0, ..d() },
+            PlantParams { b1_n_s_per_m: 100.0, ..d() },
+            PlantParams { beta_e_pa: 5.34e8 * 0.7, ..d() },
+            PlantParams { beta_e_pa: 5.34e8 * 1.3, ..d() },
+            PlantParams { c_li_m3_per_s_pa: 1.0e-12, ..d() },
+            PlantParams { m_kg: 100.0, ..d() },
+            // the Monte Carlo's lightest mass with its largest Coulomb friction
+            PlantParams { m_kg: 40.0, b2_n: 516.0, ..d() },
+        ] {
+            assert_eq!(check(p.clone()), Ok(()), "{p:?}");
+        }
+    }
+
+    /// The friction's rate 258/(m·0.001) meets 2.78/0.1 ms at m = 9.28 kg; measured against a
+    /// step 100× finer, m = 9.5 kg follows (16 nm) and m = 9 kg does not (57 nm, 1.25 µm at 8 kg).
+    #[test]
+    fn a_light_piston_is_refused_and_the_advised_v_s_passes() {
+        assert_eq!(check(PlantParams { m_kg: 9.5, ..PlantParams::default() }), Ok(()));
+        let e = check(PlantParams { m_kg: 9.0, ..PlantParams::default() }).unwrap_err();
+        assert!(e.to_string().contains("Coulomb friction"), "{e}");
+        let v_s = advised(&advice(e));
+        assert!(v_s > 1.0e-3 && v_s < 1.1e-3, "{v_s}");
+        assert_eq!(check(PlantParams { m_kg: 9.0, v_s_m_per_s: v_s, ..PlantParams::default() }), Ok(()));
+        assert!(check(PlantParams { m_kg: 9.0, v_s_m_per_s: v_s * 0.99, ..PlantParams::default() }).is_err());
+        // viscous friction alone beyond the step: no v_s helps
+        let e = check(PlantParams { m_kg: 1.0, b1_n_s_per_m: 1.0e5, ..PlantParams::default() }).unwrap_err();
+        assert!(advice(e).contains("viscous"));
+    }
+
+    #[test]
+    fn a_stiff_oil_is_refused_and_the_advised_dp_tr_passes() {
+        let stiff = PlantParams { beta_e_pa: 2.0e9, ..PlantParams::default() };
+        let e = check(stiff.clone()).unwrap_err();
+        assert!(e.to_string().contains("x = 0.5 m"), "{e}");
+        let dp_tr = advised(&advice(e));
+        assert!(dp_tr > 1.0e4 && dp_tr < 4.0e4, "{dp_tr}");
+        assert_eq!(check(PlantParams { dp_tr_pa: dp_tr, ..stiff.clone() }), Ok(()));
+        assert!(check(PlantParams { dp_tr_pa: dp_tr * 0.98, ..stiff }).is_err());
+    }
+
+    /// C_Li typed in the wrong unit: measured, 1.5e-8 is where the state runs away (1e300 m/s)
+    /// at the end stop, 1.2e-8 still follows; the valves at their laminar slope make the bound a
+    /// little tighter, and no dp_tr helps.
+    #[test]
+    fn a_leakage_beyond_the_step_is_refused_whatever_dp_tr() {
+        assert_eq!(check(PlantParams { c_li_m3_per_s_pa: 1.0e-9, ..PlantParams::default() }), Ok(()));
+        for c_li in [1.5e-8, 1.0] {
+            let e = check(PlantParams { c_li_m3_per_s_pa: c_li, ..PlantParams::default() }).unwrap_err();
+            assert!(advice(e).contains("leakage alone"), "{c_li}");
+        }
+    }
+
+    /// Without valves and leakage the oil columns' oscillation is what the step meets first.
+    #[test]
+    fn an_oil_column_too_fast_for_the_step_is_refused() {
+        let no_valves = PlantParams { a_cv_m2: 0.0, a_rv_m2: 0.0, c_li_m3_per_s_pa: 0.0, ..PlantParams::default() };
+        assert_eq!(check(PlantParams { beta_e_pa: 1.0e12, ..no_valves.clone() }), Ok(()));
+        let e = check(PlantParams { beta_e_pa: 1.0e15, ..no_valves }).unwrap_err();
+        assert!(e.to_string().contains("natural frequency"), "{e}");
+    }
+}
