@@ -72,7 +72,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         config.rate_hz = r;
     }
     config.lockstep |= args.lockstep;
-    let plant = Plant::new(checked_model(params)?);
+    let plant = Plant::new(checked_model(params, args.params.as_deref())?);
     if let Some(drive) = args.drive.drive_config()? {
         return run_canopen_rig(args, plant, config, &drive);
     }
@@ -139,11 +139,15 @@ fn node_settings_source(args: &RunArgs) -> String {
     ehps_cli::settings_source(args.node_config.as_deref(), &[("--rate", args.rate.map(|r| r.to_string()))])
 }
 
-/// The model of `params`, refused (exit 2) when a parameter is not physical or makes the model
-/// too stiff for the fixed step.
-fn checked_model(params: PlantParams) -> anyhow::Result<Model> {
-    let model = Model::new(params).map_err(usage)?;
-    model.check_fixed_step(DEFAULT_STEP_S).map_err(usage)?;
+/// The model of `params` (read from `file`, if one), refused (exit 2) when a parameter is not
+/// physical or makes the model too stiff for the fixed step; the error names the file.
+fn checked_model(params: PlantParams, file: Option<&Path>) -> anyhow::Result<Model> {
+    let named = |e: ehps_plant_model::PlantError| match file {
+        Some(p) => usage(format!("{}: {e}", p.display())),
+        None => usage(e),
+    };
+    let model = Model::new(params).map_err(named)?;
+    model.check_fixed_step(DEFAULT_STEP_S).map_err(named)?;
     Ok(model)
 }
 
@@ -152,10 +156,10 @@ fn load_params(path: Option<&Path>) -> anyhow::Result<PlantParams> {
     load_or_default(path, "plant parameters", PlantParams::from_toml)
 }
 
-fn simulate(common: &CommonArgs, input: &Path, output: &Path, params: Option<&Path>) -> anyhow::Result<()> {
-    let params = load_params(params)?;
+fn simulate(common: &CommonArgs, input: &Path, output: &Path, params_file: Option<&Path>) -> anyhow::Result<()> {
+    let params = load_params(params_file)?;
     let f_ext_n = params.f_ext_n;
-    let model = checked_model(params)?;
+    let model = checked_model(params, params_file)?;
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
     let file = ehps_cli::create_output_file(output)?;

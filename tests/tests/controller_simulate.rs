@@ -114,7 +114,7 @@ fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
         (vec!["--gains".into(), write("g2.toml", "[bsmc.gains]\nlambda = 0.0\n")], "lambda"),
         (vec!["--gains".into(), write("g3.toml", "[proposed.rbf]\ngama_f = 1.0\n")], "gama_f"),
         (vec!["--plant".into(), write("p.toml", "m = -5.0\n")], "`m`"),
-        (vec!["--plant".into(), write("p-light.toml", "m = 5.0\n")], "plant: parameters too stiff"),
+        (vec!["--plant".into(), write("p-light.toml", "m = 5.0\n")], "p-light.toml: parameters too stiff"),
         (vec!["--plant".into(), write("p-leak.toml", "C_Li = 1.0\n")], "the leakage alone is too fast"),
         (vec!["--algorithm".into(), "lqr".into()], "lqr"),
     ];
@@ -126,6 +126,23 @@ fn bad_configuration_exits_2_with_a_message_that_names_the_problem() {
         args.extend(extra);
         assert_usage_error("controller", &args, needle);
     }
+}
+
+/// A plant refused as too stiff for the step is refused before `--out` is touched: an earlier
+/// run's files there stay as they were (the check had run after the CSV was created).
+#[test]
+fn a_refused_plant_leaves_the_output_folder_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let plant = write_file(dir.path(), "light.toml", "m = 5.0\n");
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    std::fs::write(out.join("pid.csv"), "an earlier run\n").unwrap();
+    let args: Vec<String> = ["simulate", "--algorithm", "pid", "--plant", &plant, "--out", out.to_str().unwrap()]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_usage_error("controller", &args, "parameters too stiff");
+    assert_eq!(std::fs::read_to_string(out.join("pid.csv")).unwrap(), "an earlier run\n");
 }
 
 #[test]

@@ -71,7 +71,7 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
         // physical values the fixed step cannot follow: refused before the first row, with the fix
         (
             vec![good_csv.clone(), "--params".into(), write("p5.toml", "m = 5.0\n")],
-            "raise v_s to at least 0.001857 m/s",
+            "raise v_s to at least 0.001858 m/s",
         ),
         (vec![good_csv, "--params".into(), write("p6.toml", "beta_e = 1.6e9\n")], "raise dp_tr to at least 14480 Pa"),
     ];

@@ -39,7 +39,7 @@ pub enum PlantError {
     #[error(
         "parameters too stiff for the fixed {} ms RK4 step: {mode} is {rate:.3e} {unit}, and h·rate = {} where RK4 \
          follows up to {limit}: {advice}",
-        h_s * 1e3, short(*h_rate)
+        h_s * 1e3, short(*h_rate, *limit)
     )]
     TooStiff {
         /// Which mode, with its formula in the model page's names.
@@ -67,11 +67,14 @@ pub enum PlantError {
     },
 }
 
-/// A ratio for a message: two decimals, or three significant digits when it is large.
-fn short(x: f64) -> String {
-    if x.abs() < 1000.0 {
-        format!("{x:.2}")
-    } else {
+/// h·rate for a message: two decimals, or three significant digits when it is large; a value
+/// just over `limit` that two decimals would round onto it is rounded up at the fourth (2.7801).
+fn short(x: f64, limit: f64) -> String {
+    if x.abs() >= 1000.0 {
         format!("{x:.3e}")
+    } else if x > limit && (x * 100.0).round() / 100.0 <= limit {
+        format!("{:.4}", (x * 1.0e4).ceil() / 1.0e4)
+    } else {
+        format!("{x:.2}")
     }
 }

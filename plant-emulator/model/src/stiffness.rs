@@ -9,6 +9,12 @@
 //! rates at their worst over the stroke (each linearised where it is fastest) and refuses one that
 //! the step cannot follow, naming the parameter to change. The run-time check for a non-finite
 //! state stays for what this linear check cannot see.
+//!
+//! The modes are checked one by one, not as the coupled (v, p1, p2) Jacobian: a set with every
+//! mode just inside its bound and two of them close in rate can leave the region together
+//! (a review found one: m = 0.215 kg, v_s = 0.0454 m/s, dp_tr = 1.91e6 Pa). Its random search of
+//! 30 000 parameter sets near the model page's found none outside, and checks one by one can say
+//! which parameter to change.
 
 use crate::{Model, PlantError};
 
@@ -16,6 +22,8 @@ use crate::{Model, PlantError};
 pub const RK4_REAL_AXIS_LIMIT: f64 = 2.78;
 /// The largest h·ω of an undamped oscillation RK4 integrates stably (2·√2 = 2.828).
 pub const RK4_IMAGINARY_AXIS_LIMIT: f64 = 2.82;
+/// An advised value aims this far inside the limit, so that it passes once rounded and printed.
+const ADVICE_MARGIN: f64 = 0.999;
 
 /// The orifice law's largest slope dQ/dΔp per unit of C_d·A·sqrt(2/ρ): at Δp = 0, where
 /// Δp/(Δp² + dp_tr²)^(1/4) has the slope 1/sqrt(dp_tr), the laminar end of the regularised law.
@@ -34,9 +42,15 @@ impl Model {
         let valve = p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(dp_tr_pa);
         let (a1, a2) = (p.beta_e_pa * valve / v1, p.beta_e_pa * valve / v2);
         let (c1, c2) = (p.beta_e_pa * p.c_li_m3_per_s_pa / v1, p.beta_e_pa * p.c_li_m3_per_s_pa / v2);
-        // eigenvalues of −[[a1 + c1, −c1], [−c2, a2 + c2]]: real, the larger magnitude taken
-        let (trace, det) = (a1 + c1 + a2 + c2, (a1 + c1) * (a2 + c2) - c1 * c2);
-        (trace + (trace * trace - 4.0 * det).max(0.0).sqrt()) / 2.0
+        // eigenvalues of −[[a1 + c1, −c1], [−c2, a2 + c2]]: real (c1·c2 ≥ 0), the larger
+        // magnitude taken; written without trace² − 4·det, which cancels to NaN once it overflows
+        let (d1, d2) = (a1 + c1, a2 + c2);
+        let rate = (d1 + d2) / 2.0 + (((d1 - d2) / 2.0).powi(2) + c1 * c2).sqrt();
+        if rate.is_nan() {
+            f64::INFINITY
+        } else {
+            rate
+        }
     }
 
     /// The oil columns' natural frequency with the piston at `x_m`,
@@ -57,9 +71,10 @@ impl Model {
         let ends = [0.0, p.l_m];
         let friction = (p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / p.m_kg;
         if h_s * friction > RK4_REAL_AXIS_LIMIT {
-            // the v_s at which the friction's rate is at the limit, if the viscous part leaves room
-            let room = p.m_kg * RK4_REAL_AXIS_LIMIT / h_s - p.b1_n_s_per_m;
-            let advice = if room > 0.0 {
+            // the v_s at which the friction's rate is just inside the limit (the margin keeps the
+            // printed value inside too), if the viscous part leaves room
+            let room = p.m_kg * RK4_REAL_AXIS_LIMIT * ADVICE_MARGIN / h_s - p.b1_n_s_per_m;
+            let advice = if room > 0.0 && (p.b2_n / room).is_finite() {
                 format!(
                     "raise v_s to at least {} m/s (the smoothing of sign(v), not a property of the rig), or check \
                      m (kg) and b2 (N)",
@@ -75,7 +90,7 @@ impl Model {
             .map(|&x| (x, self.pressure_rate_per_s(x, p.dp_tr_pa)))
             .fold((0.0, 0.0), |worst, this| if this.1 > worst.1 { this } else { worst });
         if h_s * pressure > RK4_REAL_AXIS_LIMIT {
-            let advice = match self.dp_tr_to_follow(x_worst, h_s) {
+            let advice = match self.dp_tr_to_follow(h_s) {
                 Some(dp_tr) => format!(
                     "raise dp_tr to at least {} Pa (the orifice law's laminar regularisation, not a property of \
                      the rig), or check beta_e (Pa), A_cv and A_rv (m²)",
@@ -104,18 +119,21 @@ impl Model {
         Ok(())
     }
 
-    /// The smallest dp_tr at which the pressures at `x_m` are within the limit, or `None` when
-    /// the leakage alone is beyond it (the rate falls as dp_tr grows, towards the leakage's).
-    fn dp_tr_to_follow(&self, x_m: f64, h_s: f64) -> Option<f64> {
-        let within = |dp_tr: f64| h_s * self.pressure_rate_per_s(x_m, dp_tr) <= RK4_REAL_AXIS_LIMIT * 0.999;
+    /// The smallest dp_tr at which the pressures at both ends of the stroke are within the
+    /// limit, or `None` when the leakage alone is beyond it (the rate falls as dp_tr grows,
+    /// towards the leakage's; which end is worst can change on the way).
+    fn dp_tr_to_follow(&self, h_s: f64) -> Option<f64> {
+        let limit = RK4_REAL_AXIS_LIMIT * ADVICE_MARGIN;
+        let within =
+            |dp_tr: f64| [0.0, self.params.l_m].iter().all(|&x| h_s * self.pressure_rate_per_s(x, dp_tr) <= limit);
         let mut hi = self.params.dp_tr_pa;
         for _ in 0..200 {
-            if within(hi) {
+            if within(hi) || !hi.is_finite() {
                 break;
             }
             hi *= 2.0;
         }
-        if !within(hi) {
+        if !(hi.is_finite() && within(hi)) {
             return None;
         }
         let mut lo = self.params.dp_tr_pa;
@@ -143,13 +161,17 @@ fn too_stiff(mode: &str, rate: f64, h_s: f64, advice: String) -> PlantError {
     }
 }
 
-/// `x` (positive) rounded up to four significant digits and written out, so that an advised value
-/// passes as printed: 0.001262, 14480.
+/// `x` (positive and finite: the callers check) rounded up to four significant digits and written
+/// out, so that an advised value passes as printed: 0.001262, 14480.
 fn round_up(x: f64) -> String {
     let exponent = x.log10().floor();
     let unit = 10f64.powf(exponent - 3.0);
-    let decimals = (3.0 - exponent).max(0.0) as usize;
-    format!("{:.*}", decimals, (x / unit).ceil() * unit)
+    let rounded = (x / unit).ceil() * unit;
+    if (-5.0..6.0).contains(&exponent) {
+        format!("{:.*}", (3.0 - exponent).max(0.0) as usize, rounded)
+    } else {
+        format!("{rounded:.3e}")
+    }
 }
 
 #[cfg(test)]
@@ -179,6 +201,29 @@ mod tests {
         assert_eq!(round_up(14471.3), "14480");
         assert_eq!(round_up(2.5), "2.500");
         assert_eq!(round_up(123456.0), "123500");
+        assert_eq!(round_up(1.23456e9), "1.235e9");
+        assert_eq!(round_up(1.23456e-7), "1.235e-7");
+    }
+
+    /// Cases a review found where the advice, copied as printed, was refused again: a v_s solved
+    /// exactly at the limit, and a dp_tr that cleared one end of the stroke but not the other.
+    #[test]
+    fn advice_copied_as_printed_passes_at_the_edges() {
+        let d = PlantParams::default;
+        let light = PlantParams { m_kg: 100.0, b1_n_s_per_m: 0.0, b2_n: 139.0, v_s_m_per_s: 1.0e-5, ..d() };
+        let v_s = advised(&advice(check(light.clone()).unwrap_err()));
+        assert_eq!(check(PlantParams { v_s_m_per_s: v_s, ..light }), Ok(()));
+        let small_chambers =
+            PlantParams { beta_e_pa: 4.09e9, c_li_m3_per_s_pa: 5.39e-11, v10_m3: 3.66e-5, v20_m3: 3.66e-5, ..d() };
+        let dp_tr = advised(&advice(check(small_chambers.clone()).unwrap_err()));
+        assert_eq!(check(PlantParams { dp_tr_pa: dp_tr, ..small_chambers }), Ok(()));
+        // values at the edge of what validation lets through are refused, their advice a number
+        let edges =
+            [PlantParams { b2_n: 1.0e300, ..d() }, PlantParams { beta_e_pa: 1.0e300, dp_tr_pa: 1.0e300, ..d() }];
+        for p in edges {
+            let text = advice(check(p).unwrap_err());
+            assert!(!text.contains("NaN") && !text.contains("inf"), "{text}");
+        }
     }
 
     #[test]
@@ -200,7 +245,7 @@ mod tests {
     }
 
     /// The friction's rate 258/(m·0.001) meets 2.78/0.1 ms at m = 9.28 kg; measured against a
-    /// step 100× finer, m = 9.5 kg follows (16 nm) and m = 9 kg does not (57 nm, 1.25 µm at 8 kg).
+    /// step 100× finer, m = 9.5 kg follows (13 nm) and m = 9 kg does not (57 nm, 1.25 µm at 8 kg).
     #[test]
     fn a_light_piston_is_refused_and_the_advised_v_s_passes() {
         assert_eq!(check(PlantParams { m_kg: 9.5, ..PlantParams::default() }), Ok(()));
@@ -210,6 +255,9 @@ mod tests {
         assert!(v_s > 1.0e-3 && v_s < 1.1e-3, "{v_s}");
         assert_eq!(check(PlantParams { m_kg: 9.0, v_s_m_per_s: v_s, ..PlantParams::default() }), Ok(()));
         assert!(check(PlantParams { m_kg: 9.0, v_s_m_per_s: v_s * 0.99, ..PlantParams::default() }).is_err());
+        // just over the bound, h·rate is not printed as the limit itself
+        let e = check(PlantParams { m_kg: 9.279, ..PlantParams::default() }).unwrap_err().to_string();
+        assert!(e.contains("h·rate = 2.7805 where RK4 follows up to 2.78"), "{e}");
         // viscous friction alone beyond the step: no v_s helps
         let e = check(PlantParams { m_kg: 1.0, b1_n_s_per_m: 1.0e5, ..PlantParams::default() }).unwrap_err();
         assert!(advice(e).contains("viscous"));

@@ -12,7 +12,7 @@ use ehps_algorithms::study::{self, Metrics, StudySetup};
 use ehps_algorithms::{ControllerConfig, Internals};
 use ehps_cli::output_size::{CountingWriter, SizeWatch};
 use ehps_cli::{load_or_default, usage, AlgorithmArg, CommonArgs};
-use ehps_plant_model::PlantParams;
+use ehps_plant_model::{Model, PlantParams, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::Serialize;
 
@@ -88,6 +88,13 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
         scenario.seed = s;
     }
     let plant = load_or_default(args.plant.as_deref(), "plant parameters", PlantParams::from_toml)?;
+    // before `--out` is touched: a refused plant leaves an earlier run's files as they were
+    Model::new(plant.clone()).and_then(|model| model.check_fixed_step(DEFAULT_STEP_S)).map_err(|e| {
+        usage(match &args.plant {
+            Some(p) => format!("{}: {e}", p.display()),
+            None => format!("plant: {e}"),
+        })
+    })?;
     let controllers = load_gains(args.gains.as_deref())?;
     scenario.validate(plant.l_m).map_err(usage)?;
     scenario.plant_steps_per_period().map_err(usage)?;
