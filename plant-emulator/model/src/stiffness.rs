@@ -10,11 +10,12 @@
 //! the step cannot follow, naming the parameter to change. The run-time check for a non-finite
 //! state stays for what this linear check cannot see.
 //!
-//! The modes are checked one by one, not as the coupled (v, p1, p2) Jacobian: a set with every
-//! mode just inside its bound and two of them close in rate can leave the region together
-//! (a review found one: m = 0.215 kg, v_s = 0.0454 m/s, dp_tr = 1.91e6 Pa). Its random search of
-//! 30 000 parameter sets near the model page's found none outside, and checks one by one can say
-//! which parameter to change.
+//! The modes are checked one by one first, so that the error can name the parameter to change,
+//! and then as the coupled (v, p1, p2) linearisation at both ends of the stroke: a set with every
+//! mode just inside its bound and two of them close in rate can leave the region together (a
+//! review found one: m = 0.215 kg, v_s = 0.0454 m/s, dp_tr = 1.91e6 Pa).
+
+use nalgebra::{Complex, Matrix3};
 
 use crate::{Model, PlantError};
 
@@ -116,7 +117,62 @@ impl Model {
                 advice: "check beta_e (Pa), m (kg), V10 and V20 (m³)".into(),
             });
         }
+        // each mode within its bound, the three together: two modes close in rate can still leave
+        // the region as a pair
+        for x in ends {
+            let Some((lambda, radius)) = self.coupled_mode_outside(x, h_s) else { continue };
+            return Err(PlantError::TooStiff {
+                mode: format!(
+                    "the friction, the oil column and the chamber pressures coupled at x = {x} m (each within its own \
+                     bound; the fastest mode {:.3e}{:+.3e}i 1/s)",
+                    lambda.re, lambda.im
+                ),
+                rate: lambda.norm(),
+                unit: "1/s",
+                h_s,
+                h_rate: h_s * lambda.norm(),
+                limit: (radius * 100.0).floor() / 100.0,
+                advice: "raise v_s or dp_tr (the two regularisations), or check m (kg) and beta_e (Pa)".into(),
+            });
+        }
         Ok(())
+    }
+
+    /// The linearisation in (v, p1, p2) at v = 0 with the piston at `x_m`, a valve at its
+    /// laminar slope on each chamber: an eigenvalue λ whose RK4 gain over `h_s` exceeds 1, with
+    /// the |h·λ| at which RK4's region ends in λ's direction. `None` when every mode is inside.
+    fn coupled_mode_outside(&self, x_m: f64, h_s: f64) -> Option<(Complex<f64>, f64)> {
+        let p = &self.params;
+        let v1 = p.v10_m3 + self.a1_m2 * x_m;
+        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
+        let valve =
+            p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(p.dp_tr_pa);
+        let (beta, c_li, m) = (p.beta_e_pa, p.c_li_m3_per_s_pa, p.m_kg);
+        // pressures in units of sqrt(β·m/V1) Pa, so that the velocity–pressure couplings
+        // (A/m against β·A/V) are of one size for the eigenvalue solver; the eigenvalues do not move
+        let s = (beta * m / v1).sqrt();
+        let jacobian = Matrix3::new(
+            -(p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / m,
+            self.a1_m2 / m * s,
+            -self.a2_m2 / m * s,
+            -beta * self.a1_m2 / v1 / s,
+            -beta / v1 * (valve + c_li),
+            beta * c_li / v1,
+            beta * self.a2_m2 / v2 / s,
+            beta * c_li / v2,
+            -beta / v2 * (valve + c_li),
+        );
+        if !jacobian.iter().all(|j| j.is_finite()) {
+            // only reached past the modes' own bounds, which the caller has refused already
+            return None;
+        }
+        jacobian
+            .complex_eigenvalues()
+            .iter()
+            .map(|&lambda| (lambda, rk4_gain(lambda * h_s)))
+            .filter(|&(_, gain)| gain > 1.0 + 1e-12)
+            .max_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|(lambda, _)| (lambda, region_radius(lambda.arg())))
     }
 
     /// The smallest dp_tr at which the pressures at both ends of the stroke are within the
@@ -147,6 +203,28 @@ impl Model {
         }
         Some(hi)
     }
+}
+
+/// RK4's gain over one step on dy/dt = λ·y, |1 + z + z²/2 + z³/6 + z⁴/24| for z = h·λ: a mode
+/// grows, whatever its physics, where it exceeds 1.
+fn rk4_gain(z: Complex<f64>) -> f64 {
+    (Complex::new(1.0, 0.0) + z * (1.0 + z * (0.5 + z * (1.0 / 6.0 + z / 24.0)))).norm()
+}
+
+/// How far RK4's stability region reaches from 0 in the direction `angle` (rad): 2.785 along
+/// the negative real axis, 2.828 along the imaginary one.
+fn region_radius(angle: f64) -> f64 {
+    let direction = Complex::from_polar(1.0, angle);
+    let (mut inside, mut outside) = (0.0, 4.0);
+    for _ in 0..60 {
+        let r = (inside + outside) / 2.0;
+        if rk4_gain(direction * r) <= 1.0 {
+            inside = r;
+        } else {
+            outside = r;
+        }
+    }
+    inside
 }
 
 fn too_stiff(mode: &str, rate: f64, h_s: f64, advice: String) -> PlantError {
@@ -284,6 +362,37 @@ mod tests {
             let e = check(PlantParams { c_li_m3_per_s_pa: c_li, ..PlantParams::default() }).unwrap_err();
             assert!(advice(e).contains("leakage alone"), "{c_li}");
         }
+    }
+
+    #[test]
+    fn rk4s_region_reaches_its_textbook_bounds() {
+        assert!((region_radius(std::f64::consts::PI) - 2.785).abs() < 1e-3);
+        assert!((region_radius(std::f64::consts::FRAC_PI_2) - 2.828).abs() < 1e-3);
+        assert!(RK4_REAL_AXIS_LIMIT < region_radius(std::f64::consts::PI));
+        assert!(RK4_IMAGINARY_AXIS_LIMIT < region_radius(std::f64::consts::FRAC_PI_2));
+    }
+
+    /// A review's set whose modes each pass their own bound but leave RK4's region together.
+    #[test]
+    fn modes_that_pass_one_by_one_are_refused_together() {
+        let coupled = PlantParams {
+            m_kg: 0.215,
+            v_s_m_per_s: 0.0454,
+            dp_tr_pa: 1.91e6,
+            a_cv_m2: 1.25e-7,
+            beta_e_pa: 2.09e9,
+            c_li_m3_per_s_pa: 1e-10,
+            v10_m3: 3.2e-5,
+            v20_m3: 4.9e-4,
+            ..PlantParams::default()
+        };
+        // one by one: h·λ of 2.64 (friction), 2.08 (pressures) and 2.20 (oil column), each inside;
+        // the error is the coupled check's, which comes after them
+        let e = check(coupled.clone()).unwrap_err();
+        assert!(e.to_string().contains("coupled at x = 0 m"), "{e}");
+        assert!(advice(e).contains("raise v_s or dp_tr"));
+        // raising v_s as advised brings it inside
+        assert_eq!(check(PlantParams { v_s_m_per_s: 0.2, ..coupled }), Ok(()));
     }
 
     /// Without valves and leakage the oil columns' oscillation is what the step meets first.
