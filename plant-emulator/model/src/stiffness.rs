@@ -15,7 +15,7 @@
 //! mode just inside its bound and two of them close in rate can leave the region together (a
 //! review found one: m = 0.215 kg, v_s = 0.0454 m/s, dp_tr = 1.91e6 Pa).
 
-use nalgebra::{Complex, Matrix3};
+use nalgebra::{Complex, Matrix3, Schur};
 
 use crate::{Model, PlantError};
 
@@ -166,7 +166,10 @@ impl Model {
             // only reached past the modes' own bounds, which the caller has refused already
             return None;
         }
-        jacobian
+        // a bounded number of QR sweeps (nalgebra's own `complex_eigenvalues` has none); a 3×3
+        // this well scaled converges in a handful, and one that did not leaves the checks above
+        let schur = Schur::try_new(jacobian, f64::EPSILON, 1000)?;
+        schur
             .complex_eigenvalues()
             .iter()
             .map(|&lambda| (lambda, rk4_gain(lambda * h_s)))
