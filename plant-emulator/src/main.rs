@@ -146,9 +146,7 @@ fn checked_model(params: PlantParams, file: Option<&Path>) -> anyhow::Result<Mod
         Some(p) => usage(format!("{}: {e}", p.display())),
         None => usage(e),
     };
-    let model = Model::new(params).map_err(named)?;
-    model.check_fixed_step(DEFAULT_STEP_S).map_err(named)?;
-    Ok(model)
+    Model::for_fixed_step(params, DEFAULT_STEP_S).map_err(named)
 }
 
 /// Loads plant parameters: defaults, overridden by the TOML file when given.

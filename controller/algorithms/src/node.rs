@@ -799,20 +799,25 @@ impl Node for ControllerNode {
 
 /// On a CANopen bus the native frames the controller sends and reads must not take a CANopen
 /// identifier of the drive or the master (a diagnostics frame on the drive's RPDO would command
-/// it), nor may the sensor map's messages.
+/// it), nor may the sensor map's messages. The native map's `Sensors` is judged as the `[ids]`
+/// key it comes from, `[ids] sensors`; a user's map names its DBC.
 fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> Result<(), ControlError> {
     let mut canopen = ehps_canopen::cob::cob_ids_of_node(drive.node_id);
     canopen.extend([0x000, 0x080, 0x700 + u32::from(drive.master_node_id)]);
-    let native = [
-        ("status_controller", ids.status_controller),
-        ("controller_diag", ids.controller_diag),
-        ("controller_diag_outer_gains", ids.controller_diag_outer_gains),
-        ("controller_diag_inner_gains", ids.controller_diag_inner_gains),
-        ("rig_command", ids.rig_command),
-        ("status_plant", ids.status_plant),
+    let mut native = vec![
+        ("status_controller", u32::from(ids.status_controller)),
+        ("controller_diag", u32::from(ids.controller_diag)),
+        ("controller_diag_outer_gains", u32::from(ids.controller_diag_outer_gains)),
+        ("controller_diag_inner_gains", u32::from(ids.controller_diag_inner_gains)),
+        ("rig_command", u32::from(ids.rig_command)),
+        ("status_plant", u32::from(ids.status_plant)),
     ];
+    // the native map's identifier is the node's own `[ids] sensors`: no DBC of the user's
+    if sensors.is_native() {
+        native.extend(sensors.messages().filter(|m| !m.extended).map(|m| ("sensors", m.id)));
+    }
     for (name, id) in native {
-        if canopen.contains(&u32::from(id)) {
+        if canopen.contains(&id) {
             return Err(ControlError::NodeSettings(format!(
                 "[ids] {name} = 0x{id:03X} is a CANopen identifier of drive node {} or master node {}: \
                  move it in [ids] or choose other node ids in the drive configuration",
@@ -820,15 +825,7 @@ fn check_identifiers(ids: &CanIds, sensors: &SensorMap, drive: &DriveConfig) -> 
             )));
         }
     }
-    for m in sensors.messages() {
-        if !m.extended && canopen.contains(&m.id) && sensors.is_native() {
-            // the native map's identifier is the node's own `[ids] sensors`: no DBC of the user's
-            return Err(ControlError::NodeSettings(format!(
-                "[ids] sensors = 0x{:03X} is a CANopen identifier of drive node {} or master node {}: \
-                 move it in [ids] or choose other node ids in the drive configuration",
-                m.id, drive.node_id, drive.master_node_id
-            )));
-        }
+    for m in sensors.messages().filter(|_| !sensors.is_native()) {
         if !m.extended && canopen.contains(&m.id) {
             return Err(ControlError::SensorMapIds(format!(
                 "sensor message {} at 0x{:03X} is a CANopen identifier of drive node {} or master node {}: \

@@ -269,8 +269,8 @@ impl<'a> PlantLeg<'a> {
     /// checked first (the delay before its queue is allocated).
     pub fn new(setup: &'a StudySetup) -> Result<Self, ControlError> {
         let scenario = &setup.scenario;
-        let model = Model::new(setup.plant.clone()).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
-        model.check_fixed_step(DEFAULT_STEP_S).map_err(|e| ControlError::Config(format!("plant: {e}")))?;
+        let model = Model::for_fixed_step(setup.plant.clone(), DEFAULT_STEP_S)
+            .map_err(|e| ControlError::Config(format!("plant: {e}")))?;
         scenario.validate(setup.plant.l_m)?;
         let per_period = scenario.plant_steps_per_period()?;
         let delay = scenario.delay_periods as usize;

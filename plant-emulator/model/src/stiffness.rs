@@ -33,14 +33,45 @@ fn orifice_slope_per_k_area(dp_tr_pa: f64) -> f64 {
 }
 
 impl Model {
+    /// A model of `params` that the fixed step `h_s` can follow: [`Model::new`], then
+    /// [`Model::check_fixed_step`]. What every caller that integrates the user's parameters builds.
+    pub fn for_fixed_step(params: crate::PlantParams, h_s: f64) -> Result<Self, PlantError> {
+        let model = Model::new(params)?;
+        model.check_fixed_step(h_s)?;
+        Ok(model)
+    }
+
+    /// The two ends of the stroke, where the pressure and oscillation rates are fastest.
+    fn stroke_ends(&self) -> [f64; 2] {
+        [0.0, self.params.l_m]
+    }
+
+    /// Chamber volumes V1 and V2 with the piston at `x_m`, m³.
+    fn chamber_volumes_m3(&self, x_m: f64) -> (f64, f64) {
+        let p = &self.params;
+        (p.v10_m3 + self.a1_m2 * x_m, p.v20_m3 + self.a2_m2 * (p.l_m - x_m))
+    }
+
+    /// The flow per pascal of a valve at the laminar end of its law with the transition at
+    /// `dp_tr_pa` (the larger of A_cv and A_rv: at most one of a chamber's is open), m³/(s·Pa).
+    fn laminar_valve_m3_s_pa(&self, dp_tr_pa: f64) -> f64 {
+        let p = &self.params;
+        p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(dp_tr_pa)
+    }
+
+    /// The smoothed Coulomb and viscous friction's rate at v = 0, (b1 + b2/v_s)/m, 1/s.
+    fn friction_rate_per_s(&self) -> f64 {
+        let p = &self.params;
+        (p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / p.m_kg
+    }
+
     /// The fastest decay of the chamber pressures at piston position `x_m`: the 2×2 block of
-    /// the Jacobian in (p1, p2), with a valve open at its laminar slope on each chamber (the
-    /// larger of A_cv and A_rv, at most one of which is open) and the leakage between them, 1/s.
+    /// the Jacobian in (p1, p2), with a valve open at its laminar slope on each chamber and the
+    /// leakage between them, 1/s.
     fn pressure_rate_per_s(&self, x_m: f64, dp_tr_pa: f64) -> f64 {
         let p = &self.params;
-        let v1 = p.v10_m3 + self.a1_m2 * x_m;
-        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
-        let valve = p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(dp_tr_pa);
+        let (v1, v2) = self.chamber_volumes_m3(x_m);
+        let valve = self.laminar_valve_m3_s_pa(dp_tr_pa);
         let (a1, a2) = (p.beta_e_pa * valve / v1, p.beta_e_pa * valve / v2);
         let (c1, c2) = (p.beta_e_pa * p.c_li_m3_per_s_pa / v1, p.beta_e_pa * p.c_li_m3_per_s_pa / v2);
         // eigenvalues of −[[a1 + c1, −c1], [−c2, a2 + c2]]: real (c1·c2 ≥ 0), the larger
@@ -58,8 +89,7 @@ impl Model {
     /// sqrt(β_e/m · (A1²/V1 + A2²/V2)), rad/s.
     fn hydraulic_frequency_rad_s(&self, x_m: f64) -> f64 {
         let p = &self.params;
-        let v1 = p.v10_m3 + self.a1_m2 * x_m;
-        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
+        let (v1, v2) = self.chamber_volumes_m3(x_m);
         (p.beta_e_pa / p.m_kg * (self.a1_m2 * self.a1_m2 / v1 + self.a2_m2 * self.a2_m2 / v2)).sqrt()
     }
 
@@ -69,8 +99,8 @@ impl Model {
     /// terms are convex in x, so at an end). The error names the mode and what to change.
     pub fn check_fixed_step(&self, h_s: f64) -> Result<(), PlantError> {
         let p = &self.params;
-        let ends = [0.0, p.l_m];
-        let friction = (p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / p.m_kg;
+        let ends = self.stroke_ends();
+        let friction = self.friction_rate_per_s();
         if h_s * friction > RK4_REAL_AXIS_LIMIT {
             // the v_s at which the friction's rate is just inside the limit (the margin keeps the
             // printed value inside too), if the viscous part leaves room
@@ -143,16 +173,14 @@ impl Model {
     /// the |h·λ| at which RK4's region ends in λ's direction. `None` when every mode is inside.
     fn coupled_mode_outside(&self, x_m: f64, h_s: f64) -> Option<(Complex<f64>, f64)> {
         let p = &self.params;
-        let v1 = p.v10_m3 + self.a1_m2 * x_m;
-        let v2 = p.v20_m3 + self.a2_m2 * (p.l_m - x_m);
-        let valve =
-            p.c_d * (2.0 / p.rho_kg_m3).sqrt() * p.a_cv_m2.max(p.a_rv_m2) * orifice_slope_per_k_area(p.dp_tr_pa);
+        let (v1, v2) = self.chamber_volumes_m3(x_m);
+        let valve = self.laminar_valve_m3_s_pa(p.dp_tr_pa);
         let (beta, c_li, m) = (p.beta_e_pa, p.c_li_m3_per_s_pa, p.m_kg);
         // pressures in units of sqrt(β·m/V1) Pa, so that the velocity–pressure couplings
         // (A/m against β·A/V) are of one size for the eigenvalue solver; the eigenvalues do not move
         let s = (beta * m / v1).sqrt();
         let jacobian = Matrix3::new(
-            -(p.b1_n_s_per_m + p.b2_n / p.v_s_m_per_s) / m,
+            -self.friction_rate_per_s(),
             self.a1_m2 / m * s,
             -self.a2_m2 / m * s,
             -beta * self.a1_m2 / v1 / s,
@@ -183,8 +211,7 @@ impl Model {
     /// towards the leakage's; which end is worst can change on the way).
     fn dp_tr_to_follow(&self, h_s: f64) -> Option<f64> {
         let limit = RK4_REAL_AXIS_LIMIT * ADVICE_MARGIN;
-        let within =
-            |dp_tr: f64| [0.0, self.params.l_m].iter().all(|&x| h_s * self.pressure_rate_per_s(x, dp_tr) <= limit);
+        let within = |dp_tr: f64| self.stroke_ends().iter().all(|&x| h_s * self.pressure_rate_per_s(x, dp_tr) <= limit);
         let mut hi = self.params.dp_tr_pa;
         for _ in 0..200 {
             if within(hi) || !hi.is_finite() {

@@ -217,9 +217,7 @@ pub(crate) fn check_plant_name(defaults: &toml::Table, what: &str, name: &str) -
 /// Everything a run checks before it starts, so that a sweep fails before its first run rather
 /// than in its thousandth.
 pub(crate) fn check_setup(setup: &StudySetup) -> Result<(), String> {
-    Model::new(setup.plant.clone())
-        .and_then(|model| model.check_fixed_step(ehps_plant_model::DEFAULT_STEP_S))
-        .map_err(|e| format!("plant: {e}"))?;
+    Model::for_fixed_step(setup.plant.clone(), ehps_plant_model::DEFAULT_STEP_S).map_err(|e| format!("plant: {e}"))?;
     let s = &setup.scenario;
     s.validate(setup.plant.l_m).map_err(|e| e.to_string())?;
     s.plant_steps_per_period().map_err(|e| e.to_string())?;

@@ -89,7 +89,7 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     }
     let plant = load_or_default(args.plant.as_deref(), "plant parameters", PlantParams::from_toml)?;
     // before `--out` is touched: a refused plant leaves an earlier run's files as they were
-    Model::new(plant.clone()).and_then(|model| model.check_fixed_step(DEFAULT_STEP_S)).map_err(|e| {
+    Model::for_fixed_step(plant.clone(), DEFAULT_STEP_S).map_err(|e| {
         usage(match &args.plant {
             Some(p) => format!("{}: {e}", p.display()),
             None => format!("plant: {e}"),
