@@ -181,13 +181,12 @@ impl CanopenRigNode {
     /// this stiff diverges again from rest) and starts again from its initial state, so that the
     /// sensors have a state to encode and a reset finds one.
     fn check_diverged(&mut self, now_us: u64, out: &mut Vec<CanFrame>) {
-        if self.plant.state().is_finite() {
+        // the pump keeps its speed and, the drive faulted, ramps down over `ramp_time_s`, as
+        // the native emulator's does
+        if !self.plant.restart_if_diverged() {
             return;
         }
         self.stats.diverged += 1;
-        // the pump keeps its speed and, the drive faulted, ramps down over `ramp_time_s`, as
-        // the native emulator's does
-        self.plant.restart();
         if !self.faulted() {
             self.drive.inject_fault(EMCY_MODEL_DIVERGED, now_us, out);
         }

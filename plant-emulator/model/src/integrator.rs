@@ -97,10 +97,15 @@ impl Plant {
         Self { model, state, t_s: 0.0 }
     }
 
-    /// Back to the model's initial state, the time running on: what is left after an integration
-    /// diverged (a state that is not finite stays so).
-    pub fn restart(&mut self) {
+    /// Back to the model's initial state, the time running on, if the integration has diverged
+    /// (a state that is not finite stays so: no end stop or saturation undoes a NaN). Returns
+    /// whether it did, for the emulator to count and fault on.
+    pub fn restart_if_diverged(&mut self) -> bool {
+        if self.state.is_finite() {
+            return false;
+        }
         self.state = self.model.initial_state();
+        true
     }
 
     /// The model.

@@ -365,11 +365,10 @@ impl PlantNode {
     /// its watchdog without a cause. Instead it faults at once (`encode_failure`, latched until a
     /// reset) and starts the plant again from its initial state, so that a reset finds one.
     fn check_diverged(&mut self) {
-        if self.plant.state().is_finite() {
+        if !self.plant.restart_if_diverged() {
             return;
         }
         self.stats.diverged += 1;
-        self.plant.restart();
         if self.state() != NodeState::Fault {
             self.status.set_trip_cause(TripCause::EncodeFailure);
             self.set_state(NodeState::Fault);
