@@ -267,6 +267,27 @@ pub fn check_output_names(dir: &std::path::Path, names: &[&str]) -> anyhow::Resu
     }
 }
 
+/// Fails with a usage error when the output file `output` is one of the command's input files
+/// (`inputs`: each option's name and path), by another name too (`./u.csv`, a link). Why: the
+/// output is created, so truncated, and the input was gone once the run had read it.
+pub fn check_output_is_not_an_input(
+    output_option: &str,
+    output: &std::path::Path,
+    inputs: &[(&str, &std::path::Path)],
+) -> anyhow::Result<()> {
+    let Ok(out) = output.canonicalize() else {
+        return Ok(()); // not there yet: no input can be it
+    };
+    match inputs.iter().find(|(_, p)| p.canonicalize().is_ok_and(|p| p == out)) {
+        Some((option, p)) => Err(usage(format!(
+            "{output_option} {} is the {option} file {}: writing it would destroy it; pick another {output_option}",
+            output.display(),
+            p.display()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Creates an output file the user named; one that cannot be created is a usage error, as
 /// [`create_output_dir`].
 pub fn create_output_file(path: &std::path::Path) -> anyhow::Result<std::fs::File> {

@@ -175,6 +175,9 @@ fn both(
     Ok(())
 }
 
+/// The files [`figures`] writes, for a caller to check before its run that none is a folder.
+pub const FIGURE_FILES: [&str; 4] = ["tracking.png", "tracking.svg", "error.png", "error.svg"];
+
 /// The tracking chart (Fig. 4: x_d in black and x, in mm) and the error chart (Fig. 5: x_d − x in mm).
 pub fn figures(dir: &Path, series: &[Series]) -> anyhow::Result<()> {
     ensure_font()?;

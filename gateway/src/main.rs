@@ -136,6 +136,7 @@ fn soak(common: &CommonArgs, args: &SoakArgs) -> anyhow::Result<()> {
     };
     ehps_rig::soak::validate(&options)?;
     ehps_cli::create_output_dir(&args.out)?;
+    ehps_cli::check_output_names(&args.out, &["soak.json"])?;
     let report = ehps_rig::soak::run(common, &options)?;
     let json = serde_json::to_string_pretty(&report)?;
     let path = args.out.join("soak.json");
@@ -223,7 +224,7 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
         s.queue_drops
     );
     println!(
-        "(errors as the controller measured them, over the bus); wrote {}/{{metrics.json,tracking.png,error.png}}",
+        "(errors as the controller measured them, over the bus); wrote {}/{{metrics.json,tracking.{{png,svg}},error.{{png,svg}}}}",
         args.out.display()
     );
     Ok(())

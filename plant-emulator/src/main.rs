@@ -160,6 +160,9 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params_file: Optio
     let model = checked_model(params, params_file)?;
     let commands = parse_input_csv(&read_input(input, "input")?, DEFAULT_STEP_S)
         .map_err(|e| usage(format!("{}: {e}", input.display())))?;
+    let mut inputs = vec![("--input", input)];
+    inputs.extend(params_file.map(|p| ("--params", p)));
+    ehps_cli::check_output_is_not_an_input("--output", output, &inputs)?;
     let file = ehps_cli::create_output_file(output)?;
     // a row for t = 0 and one for each command
     let advice = "stop it (Ctrl-C) and shorten the input or pick another --output";

@@ -20,7 +20,7 @@ use ehps_algorithms::study::{Metrics, MetricsAccumulator};
 use ehps_algorithms::{ControllerConfig, Internals};
 use ehps_bus::{AnyTransport, InProcessBus, SocketCan};
 use ehps_cli::{usage, CommonArgs};
-use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
+use ehps_control::figures::{figures, Decimator, Series, TrackingPoint, FIGURE_FILES};
 use ehps_plant_model::node::{PlantNode, PlantNodeConfig};
 use ehps_plant_model::{Model, Plant, PlantParams};
 use ehps_protocol::{AlgorithmId, NodeEvent, NodeState};
@@ -146,13 +146,15 @@ struct Progress {
     bus_trouble: u64,
 }
 
-/// Runs the demo and writes `metrics.json`, `tracking.png` and `error.png` into `options.out`.
+/// Runs the demo and writes `metrics.json` and the figures ([`FIGURE_FILES`]) into `options.out`.
 pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSummary> {
     let DemoOptions { bus, algorithm, duration_s, out, gateway: gateway_config, session, endpoints, dashboard } =
         options;
     ehps_cli::check_duration(duration_s, "")?;
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
     ehps_cli::create_output_dir(&out)?;
+    let names: Vec<&str> = ["metrics.json"].into_iter().chain(FIGURE_FILES).collect();
+    ehps_cli::check_output_names(&out, &names)?;
     // Both watchdogs wait 100 periods rather than 3: the demo runs on desktops and virtual
     // machines, which stall for tens of ms now and then. A controller trip latches (the run then
     // ends, below); a plant's safe stop makes the controller arm afresh when the plant runs

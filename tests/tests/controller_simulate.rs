@@ -145,6 +145,26 @@ fn a_refused_plant_leaves_the_output_folder_alone() {
     assert_eq!(std::fs::read_to_string(out.join("pid.csv")).unwrap(), "an earlier run\n");
 }
 
+/// Defect: a folder in the way of the last algorithm's CSV or of a figure stopped the command
+/// after the other algorithms had run (exit 1); now it is refused before the first.
+#[test]
+fn a_folder_in_the_way_of_an_output_file_is_refused_before_the_runs() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    for name in ["acpid.csv", "error.svg", "metrics.json"] {
+        let blocker = out.join(name);
+        std::fs::create_dir_all(&blocker).unwrap();
+        let args: Vec<String> =
+            ["simulate", "--algorithm", "all", "--duration", "0.01", "--out", out.to_str().unwrap()]
+                .iter()
+                .map(|s| s.to_string())
+                .collect();
+        assert_usage_error("controller", &args, &format!("{} is a folder", blocker.display()));
+        assert!(!out.join("pid.csv").exists(), "{name}: refused before PID ran");
+        std::fs::remove_dir(&blocker).unwrap();
+    }
+}
+
 #[test]
 fn bundled_node_configurations_parse() {
     // the files document every key: a typo there would mislead a user
@@ -184,9 +204,17 @@ fn replay_decodes_a_candump_log_and_counts_by_class() {
         "frames=4 malformed_lines=1 ok=1 lost_frames=0 wrong_length=1 bad_crc=0 repeated_counter=1 wrong_sequence=0 out_of_range=0 unknown_id=1"
     );
     assert!(stdout.contains("\"x_m\":0.25"), "{stdout}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("line 5: not a candump log line"), "the malformed line named");
     assert_usage_error("controller", &["replay".into(), "/no/such.log".into()], "cannot read");
     let readme = write_file(dir.path(), "notes.md", "# A heading\n\nSome words, no frames.\n");
-    assert_usage_error("controller", &["replay".into(), readme], "is not a candump log");
+    assert_usage_error("controller", &["replay".into(), readme.clone()], "is not a candump log");
+    // Defect: each line was a warning and then the error said line 1 again; the error alone now
+    let stderr = String::from_utf8_lossy(&run("controller", &["replay", &readme]).stderr).into_owned();
+    assert_eq!(stderr.matches("line 1:").count(), 1, "{stderr}");
+    assert!(!stderr.contains("WARN"), "{stderr}");
+    let empty = write_file(dir.path(), "empty.log", "\n");
+    let o = run("controller", &["replay", &empty]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stderr).contains("holds no frame"), "{o:?}");
     // a log filter that does not parse: it was quietly `info`
     for (rust_log, needle) in [("", "--log (or EHPS_LOG) foo=[[["), ("x=[[", "RUST_LOG=x=[[")] {
         let o = std::process::Command::new(ehps_integration_tests::bin("controller"))

@@ -133,6 +133,40 @@ fn writes_rows_summary_figures_and_shards_merge_into_the_whole() {
     }
     assert_eq!(json(&merged.join("summary.json"))["timing"]["shards"].as_array().unwrap().len(), 2);
 
+    // Defect: a worst run's trajectory cut short, or another run's, was merged and drawn as the
+    // sweep's worst run. The shard that holds the worst PID run, copied and its file spoiled:
+    let worst_pid = json(&whole.join("sweep.json"))["worst"]["pid"].clone();
+    let holds = |s: &Path| json(&s.join("sweep.json"))["worst"]["pid"] == worst_pid;
+    let (holder, rest) = if holds(&s1) { (&s1, &s2) } else { (&s2, &s1) };
+    assert!(holds(holder) && !holds(rest), "one shard ran the worst PID run {worst_pid}");
+    let spoiled = dir.join("spoiled");
+    std::fs::create_dir(&spoiled).unwrap();
+    for entry in std::fs::read_dir(holder).unwrap() {
+        let path = entry.unwrap().path();
+        std::fs::copy(&path, spoiled.join(path.file_name().unwrap())).unwrap();
+    }
+    let merge_spoiled = || -> Vec<String> {
+        ["sweep-merge", "--out", dir.join("spoiled-merge").to_str().unwrap(), spoiled.to_str().unwrap()]
+            .into_iter()
+            .chain([rest.to_str().unwrap()])
+            .map(String::from)
+            .collect()
+    };
+    let trajectory = std::fs::read_to_string(holder.join("worst_pid.csv")).unwrap();
+    let mut with_nan: Vec<String> = trajectory.lines().map(String::from).collect();
+    with_nan[501] = format!("NaN{}", &with_nan[501][with_nan[501].find(',').unwrap()..]);
+    for (text, needle) in [
+        ("t,x_d,x,e,u\n".to_string(), "0 rows where the run has 1000 control steps"),
+        (trajectory.lines().take(400).collect::<Vec<_>>().join("\n"), "399 rows where the run has 1000"),
+        (with_nan.join("\n"), "line 502 holds a value that is not finite"),
+        // another PID run's trajectory, as long
+        (std::fs::read_to_string(rest.join("worst_pid.csv")).unwrap(), "where runs.json has"),
+    ] {
+        assert_ne!(text, trajectory, "{needle}: the spoiling took");
+        std::fs::write(spoiled.join("worst_pid.csv"), text).unwrap();
+        assert_usage_error("controller", &merge_spoiled(), needle);
+    }
+
     // a slice missing, or given twice
     let out = dir.join("bad-merge").to_str().unwrap().to_string();
     let s1 = s1.to_str().unwrap().to_string();
@@ -212,9 +246,21 @@ fn bad_specs_and_arguments_exit_2_naming_the_problem() {
     }
     assert_usage_error(
         "controller",
-        &["sweep".into(), "--spec".into(), dir.join("none.toml").to_str().unwrap().into(), "--out".into(), out],
+        &["sweep".into(), "--spec".into(), dir.join("none.toml").to_str().unwrap().into(), "--out".into(), out.clone()],
         "cannot read",
     );
+    // Defect: a folder in the way of a figure or a trajectory was found only after every run
+    for name in ["worst.png", "box_rms_u.svg", "worst_proposed.csv"] {
+        let blocker = Path::new(&out).join(name);
+        std::fs::create_dir_all(&blocker).unwrap();
+        assert_usage_error(
+            "controller",
+            &["sweep".into(), "--spec".into(), good.clone(), "--out".into(), out.clone()],
+            &format!("{} is a folder", blocker.display()),
+        );
+        std::fs::remove_dir(&blocker).unwrap();
+        assert!(!Path::new(&out).join("runs.json").exists(), "{name}: refused before the runs");
+    }
 }
 
 #[test]

@@ -80,6 +80,24 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
         args.extend(extra);
         assert_usage_error("plant-emulator", &args, needle);
     }
+    // Defect: an --output naming the input (or the parameters) overwrote it with the run's rows
+    let params = write("p8.toml", "m = 50.0\n");
+    let inputs = dir.path().join("inputs");
+    std::fs::create_dir(&inputs).unwrap();
+    let csv = write_file(&inputs, "u.csv", "t,u\n0,1\n0.0001,1\n");
+    for (output, needle) in [
+        (csv.clone(), "is the --input file"),
+        (format!("{}/../inputs/./u.csv", inputs.display()), "is the --input file"),
+        (params.clone(), "is the --params file"),
+    ] {
+        let args: Vec<String> = ["simulate", "--input", &csv, "--params", &params, "--output", &output]
+            .iter()
+            .map(|s| s.to_string())
+            .collect();
+        assert_usage_error("plant-emulator", &args, needle);
+    }
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), "t,u\n0,1\n0.0001,1\n", "the input as it was");
+    assert_eq!(std::fs::read_to_string(&params).unwrap(), "m = 50.0\n");
     // the emulator on a bus refuses the same parameters before it opens the bus
     let light = write("p7.toml", "m = 5.0\n");
     let args: Vec<String> = ["run", "--bus", "nosuchcan8", "--params", &light].iter().map(|s| s.to_string()).collect();

@@ -151,12 +151,14 @@ impl ReferenceSpec {
 }
 
 /// The external load F_ext(t).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum LoadProfile {
-    /// The plant parameters' constant `F_ext`.
-    #[default]
-    FromPlant,
+    /// The plant parameters' constant `F_ext`. A struct variant with no fields, not a unit
+    /// variant: serde's `deny_unknown_fields` does not reach a unit variant of an internally
+    /// tagged enum, so `kind = "from_plant"` with an `f_ext_n` beside it was taken silently and
+    /// the load dropped. The default.
+    FromPlant {},
     /// A constant load, N.
     Constant {
         /// N.
@@ -180,11 +182,17 @@ pub enum LoadProfile {
     },
 }
 
+impl Default for LoadProfile {
+    fn default() -> Self {
+        LoadProfile::FromPlant {}
+    }
+}
+
 impl LoadProfile {
     /// F_ext at `t_s`; `plant_f_ext_n` is the plant parameters' constant.
     pub fn at(&self, t_s: f64, plant_f_ext_n: f64) -> f64 {
         match self {
-            LoadProfile::FromPlant => plant_f_ext_n,
+            LoadProfile::FromPlant {} => plant_f_ext_n,
             LoadProfile::Constant { f_ext_n } => *f_ext_n,
             LoadProfile::Steps { initial_n, steps } => {
                 steps.iter().take_while(|s| s.t_s <= t_s).last().map_or(*initial_n, |s| s.value)
@@ -271,11 +279,9 @@ impl Scenario {
             )));
         }
         self.validate_reference(stroke_m)?;
-        // (a rate below the minimum is `plant_steps_per_period`'s to name)
-        if self.rate_hz.is_finite()
-            && self.rate_hz >= ehps_plant_model::MIN_RATE_HZ
-            && self.duration_s * self.rate_hz < 1.0 - 1e-9
-        {
+        // (a rate that is not one, 3 Hz say, is `plant_steps_per_period`'s to name: judged against
+        // it, a short run had been told of its duration where the rate was the trouble)
+        if self.plant_steps_per_period().is_ok() && self.duration_s * self.rate_hz < 1.0 - 1e-9 {
             // shorter than one control period, a run has no step to take and nothing to report
             return Err(ControlError::Scenario(format!(
                 "duration_s = {} is shorter than one control period (1/rate_hz = {} s)",
@@ -292,7 +298,7 @@ impl Scenario {
             }
         }
         let load_ok = match &self.load {
-            LoadProfile::FromPlant => true, // the plant parameters' F_ext, validated with them
+            LoadProfile::FromPlant {} => true, // the plant parameters' F_ext, validated with them
             LoadProfile::Constant { f_ext_n } => f_ext_n.is_finite(),
             LoadProfile::Steps { initial_n, steps } => initial_n.is_finite() && finite_and_sorted(steps),
             LoadProfile::Sine { offset_n, amplitude_n, .. } => offset_n.is_finite() && amplitude_n.is_finite(),
@@ -341,23 +347,22 @@ impl Scenario {
         Ok(())
     }
 
-    /// The settings of this scenario that a run on the bus does not use, by name, where they
-    /// differ from the default (a scenario file written for `simulate` says more than `run` hears).
-    pub fn unused_on_the_bus(&self) -> Vec<&'static str> {
+    /// The settings of this scenario that a run on the bus does not use, where they differ from
+    /// the default (a scenario file written for `simulate` says more than `run` hears): each as
+    /// (its name, what the run uses instead).
+    pub fn unused_on_the_bus(&self) -> Vec<(&'static str, &'static str)> {
         let d = Scenario::default();
-        let mut unused = Vec::new();
-        for (name, differs) in [
-            ("duration_s (the node's duration_s or --duration is)", self.duration_s != d.duration_s),
-            ("rate_hz (the node's rate_hz or --rate is)", self.rate_hz != d.rate_hz),
-            ("[sensors] (the plant's sensors are)", self.sensors != d.sensors),
-            ("[load] (the plant's load is)", self.load != d.load),
-            ("delay_periods (the bus's delay is)", self.delay_periods != d.delay_periods),
-        ] {
-            if differs {
-                unused.push(name);
-            }
-        }
-        unused
+        [
+            ("duration_s", "the node's duration_s or --duration", self.duration_s != d.duration_s),
+            ("rate_hz", "the node's rate_hz or --rate", self.rate_hz != d.rate_hz),
+            ("[sensors]", "the plant's own sensors", self.sensors != d.sensors),
+            ("[load]", "the plant's own load", self.load != d.load),
+            ("delay_periods", "the bus's own delay", self.delay_periods != d.delay_periods),
+        ]
+        .into_iter()
+        .filter(|(_, _, differs)| *differs)
+        .map(|(name, instead, _)| (name, instead))
+        .collect()
     }
 }
 
@@ -407,6 +412,24 @@ mod tests {
         };
         assert!(outside.validate(0.5).is_err());
         assert!(Scenario { duration_s: -1.0, ..Scenario::default() }.validate(0.5).is_err());
+    }
+
+    /// Defect: with `kind = "from_plant"` a load's value beside it was dropped without a word
+    /// (exit 0, the run without the load), where every other kind refuses an unknown key.
+    #[test]
+    fn a_load_key_beside_from_plant_is_refused_as_beside_any_other_kind() {
+        let plain = Scenario::from_toml("[load]\nkind = \"from_plant\"\n").unwrap();
+        assert_eq!(plain.load, LoadProfile::default());
+        assert_eq!(plain.load.at(1.0, 123.0), 123.0, "the plant parameters' F_ext");
+        for kind in ["from_plant", "constant"] {
+            let text = format!("[load]\nkind = \"{kind}\"\nf_ext_n = 2000.0\nforce_n = 1.0\n");
+            let e = Scenario::from_toml(&text).unwrap_err().to_string();
+            assert!(e.contains("unknown field"), "{kind}: {e}");
+        }
+        let e = Scenario::from_toml("[load]\nkind = \"from_plant\"\nf_ext_n = 2000.0\n").unwrap_err().to_string();
+        assert!(e.contains("f_ext_n"), "{e}");
+        let written = toml::to_string(&LoadProfile::default()).unwrap();
+        assert_eq!(written.trim(), "kind = \"from_plant\"", "written as before");
     }
 
     #[test]

@@ -136,7 +136,8 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
         } else {
             format!("shard(s) {} of {n} not given", some(&missing_shards))
         };
-        return Err(sweep_error(format!("runs {listed} are missing: {hint}")));
+        let (runs, are) = if missing_count == 1 { ("run", "is") } else { ("runs", "are") };
+        return Err(sweep_error(format!("{runs} {listed} {are} missing: {hint}")));
     }
     Ok((identity.clone(), by_index.into_values().collect()))
 }

@@ -53,8 +53,8 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     let nominal = PlantParams::default();
     // only the reference and the seed drive a run on the bus
     scenario.validate_reference(nominal.l_m).map_err(usage)?;
-    for unused in scenario.unused_on_the_bus() {
-        tracing::warn!("the scenario's {unused} is not used by `controller run`");
+    for (unused, instead) in scenario.unused_on_the_bus() {
+        tracing::warn!("the scenario's {unused} is not used by `controller run`: {instead} is");
     }
     let controllers = load_gains(args.gains.as_deref())?;
     let mut config: ControllerNodeConfig =
@@ -161,17 +161,17 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     let mut rx = E2eReceiver::new(ids);
     let mut counts = [0u64; FrameClass::COUNT];
     let mut malformed = 0u64;
-    let mut first_malformed = None;
+    // a few name the trouble (a thousand would bury it), told once the log is known to be one:
+    // a file of which no line parses gets the one error below, not a warning a line before it
+    let mut shown: Vec<String> = Vec::new();
     for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
         let entry = match ehps_protocol::candump::parse_line(line) {
             Ok(e) => e,
             Err(e) => {
                 malformed += 1;
-                // a few name the trouble; a thousand would bury it
                 if malformed <= MALFORMED_LINES_SHOWN {
-                    tracing::warn!("{} line {}: {e}", args.capture.display(), i + 1);
+                    shown.push(format!("line {}: {e}", i + 1));
                 }
-                first_malformed.get_or_insert(format!("line {}: {e}", i + 1));
                 continue;
             }
         };
@@ -192,13 +192,19 @@ pub fn replay(args: &ReplayArgs) -> anyhow::Result<()> {
     }
     let total: u64 = counts.iter().sum();
     if total == 0 {
-        if let Some(first) = first_malformed {
-            return Err(usage(format!(
-                "{} is not a candump log (`candump -L`: `(1700000000.123456) vcan0 101#0011...`, one frame a \
-                 line): none of its {malformed} lines parses; {first}",
-                args.capture.display()
-            )));
+        match shown.first() {
+            Some(first) => {
+                return Err(usage(format!(
+                    "{} is not a candump log (`candump -L`: `(1700000000.123456) vcan0 101#0011...`, one frame \
+                     a line): none of its {malformed} lines parses; {first}",
+                    args.capture.display()
+                )))
+            }
+            None => tracing::warn!("{} holds no frame (an empty log)", args.capture.display()),
         }
+    }
+    for line in &shown {
+        tracing::warn!("{} {line}", args.capture.display());
     }
     if malformed > MALFORMED_LINES_SHOWN {
         tracing::warn!("{malformed} malformed lines in all, the first {MALFORMED_LINES_SHOWN} shown");

@@ -16,7 +16,7 @@ use ehps_plant_model::{Model, PlantParams, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::Serialize;
 
-use ehps_control::figures::{figures, Decimator, Series, TrackingPoint};
+use ehps_control::figures::{figures, Decimator, Series, TrackingPoint, FIGURE_FILES};
 
 /// Arguments of `controller simulate`.
 #[derive(Debug, clap::Args)]
@@ -202,6 +202,12 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let setup = setup(args)?;
     ehps_cli::create_output_dir(&args.out)?;
     let algorithms = args.algorithm.algorithms();
+    // every file of the run, before the first algorithm runs: a folder in the way of the last
+    // CSV or a figure had stopped the command after the others' runs
+    let csvs: Vec<String> = algorithms.iter().map(|a| format!("{}.csv", a.name())).collect();
+    let names: Vec<&str> =
+        ["metrics.json"].into_iter().chain(csvs.iter().map(String::as_str)).chain(FIGURE_FILES).collect();
+    ehps_cli::check_output_names(&args.out, &names)?;
     let mut results = BTreeMap::new();
     let mut series = Vec::new();
     for (i, &a) in algorithms.iter().enumerate() {
@@ -224,7 +230,7 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     }
     print!("{}", table(&results, &algorithms, steady));
     println!(
-        "scenario: {} s at {} Hz, seed {}; wrote {}/{{metrics.json,<algorithm>.csv,tracking.png,error.png}}",
+        "scenario: {} s at {} Hz, seed {}; wrote {}/{{metrics.json,<algorithm>.csv,tracking.{{png,svg}},error.{{png,svg}}}}",
         setup.scenario.duration_s,
         setup.scenario.rate_hz,
         setup.scenario.seed,

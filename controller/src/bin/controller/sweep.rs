@@ -24,7 +24,7 @@ use ehps_control::sweep_figures::TrajectoryPoint;
 use rayon::prelude::*;
 
 use crate::simulate::load_gains;
-use crate::sweep_files::{parse_trajectory, read_shard, write_outputs, TABLE_FILES};
+use crate::sweep_files::{check_trajectory, output_files, parse_trajectory, read_shard, write_outputs};
 
 /// Most `--threads` accepted.
 const MAX_THREADS: usize = 1024;
@@ -177,6 +177,12 @@ fn check_failures(summary: &Summary) -> anyhow::Result<()> {
     ))
 }
 
+/// Every file the folder will get for `algorithms`, none of them a folder there.
+fn check_output_names(out: &std::path::Path, algorithms: &[String]) -> anyhow::Result<()> {
+    let names = output_files(algorithms);
+    ehps_cli::check_output_names(out, &names.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
 /// `controller sweep`.
 pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let shard: Shard = match &args.shard {
@@ -198,7 +204,7 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let plan = plan(args)?;
     let indices = plan.shard_runs(shard);
     ehps_cli::create_output_dir(&args.out)?;
-    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
+    check_output_names(&args.out, &plan.identity.algorithms)?;
     if indices.is_empty() {
         // a batch system's array may well be wider than the sweep: its folder still merges
         tracing::warn!("shard {shard} holds none of the sweep's {} runs: its folder lists none", plan.total_runs());
@@ -274,7 +280,7 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
     let shards = args.shards.iter().map(|d| read_shard(d)).collect::<anyhow::Result<Vec<_>>>()?;
     let (identity, rows) = merge(&shards).map_err(usage)?;
     ehps_cli::create_output_dir(&args.out)?;
-    ehps_cli::check_output_names(&args.out, &TABLE_FILES)?;
+    check_output_names(&args.out, &identity.algorithms)?;
     let worst = worst_runs(&rows);
     let mut trajectories = Vec::new();
     for (algorithm, &index) in &worst {
@@ -285,13 +291,17 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
             .find(|s| s.manifest.worst.get(algorithm) == Some(&index))
             .ok_or_else(|| usage(format!("no shard kept the trajectory of run {index} ({algorithm}), the worst")))?;
         let path = PathBuf::from(&holder.source).join(format!("worst_{algorithm}.csv"));
-        trajectories.push((algorithm.clone(), index, parse_trajectory(&path)?));
+        let points = parse_trajectory(&path)?;
+        let row = rows.iter().find(|r| r.index == index).ok_or_else(|| usage(format!("run {index} has no row")))?;
+        check_trajectory(&path, &points, row)?;
+        trajectories.push((algorithm.clone(), index, points));
     }
     let mut timing: Vec<ShardTiming> = shards.iter().flat_map(|s| s.manifest.timing.clone()).collect();
     timing.sort_by(|a, b| a.shard.cmp(&b.shard));
     let manifest = Manifest { identity, shard: Shard::ALL, timing, worst };
     let (summary, written) = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
     print!("{}", summary.to_markdown());
-    println!("\nmerged {} shards, {} runs; wrote {}/{written}", shards.len(), rows.len(), args.out.display());
+    let plural = if shards.len() == 1 { "" } else { "s" };
+    println!("\nmerged {} shard{plural}, {} runs; wrote {}/{written}", shards.len(), rows.len(), args.out.display());
     check_failures(&summary)
 }

@@ -123,6 +123,53 @@ fn label(rows: &[RunRow], index: u64) -> String {
 /// The files every folder holds (the figures and trajectories only when there are runs).
 pub const TABLE_FILES: [&str; 5] = ["runs.json", "runs.csv", "sweep.json", "summary.json", "summary.md"];
 
+/// A box plot's file stem, from its metric's name.
+fn box_stem(metric: &str) -> String {
+    format!("box_{}", metric.trim_end_matches("_m").trim_end_matches("_v"))
+}
+
+/// Every file a folder of a sweep over `algorithms` may hold: the tables, the box plots, the worst
+/// runs' figure and trajectories. What `check_output_names` is given before the work, so that a
+/// folder in the way of a figure is found before the runs and not after them.
+pub fn output_files(algorithms: &[String]) -> Vec<String> {
+    let mut names: Vec<String> = TABLE_FILES.iter().map(|f| f.to_string()).collect();
+    for m in &TRACKING_METRICS {
+        names.extend(["png", "svg"].map(|ext| format!("{}.{ext}", box_stem(m.name))));
+    }
+    names.extend(["worst.png".to_string(), "worst.svg".to_string()]);
+    names.extend(algorithms.iter().map(|a| format!("worst_{a}.csv")));
+    names
+}
+
+/// A shard's `worst_<algorithm>.csv` checked against the row of the run it is said to hold: one
+/// point per control step, every value finite, and its largest |e| the row's max|e|, bit for bit
+/// (both are the same f64s, printed and read back exactly). Why: a merge had taken a file cut
+/// short, a header alone, a NaN or another run's file, and drawn it as the sweep's worst run.
+pub fn check_trajectory(path: &Path, points: &[TrajectoryPoint], row: &RunRow) -> anyhow::Result<()> {
+    let Some(m) = &row.metrics else {
+        return Err(usage(format!("{}: run {} has no figures, so it is no one's worst", path.display(), row.index)));
+    };
+    let refuse = |what: String| {
+        usage(format!(
+            "{}: {what}, so it is not the trajectory of run {} (a file cut short, edited or copied from another \
+             run?): run that shard again",
+            path.display(),
+            row.index
+        ))
+    };
+    if points.len() as u64 != m.steps {
+        return Err(refuse(format!("{} rows where the run has {} control steps", points.len(), m.steps)));
+    }
+    if let Some(i) = points.iter().position(|p| ![p.t_s, p.x_d_m, p.x_m, p.e_m, p.u_v].iter().all(|v| v.is_finite())) {
+        return Err(refuse(format!("line {} holds a value that is not finite", i + 2)));
+    }
+    let max_e = points.iter().fold(0.0_f64, |a, p| a.max(p.e_m.abs()));
+    if max_e != m.max_abs_error_m {
+        return Err(refuse(format!("its max|e| is {max_e} m where runs.json has {} m", m.max_abs_error_m)));
+    }
+    Ok(())
+}
+
 /// Writes everything a folder holds into `dir`, which the caller has created and checked
 /// (`create_output_dir`, `check_output_names`: before the work, not after it); returns the summary
 /// and the files written, as `{runs.json,…}`. `worst` is each algorithm's worst run as (algorithm,
@@ -176,8 +223,7 @@ pub fn write_outputs(
                         .collect(),
                 })
                 .collect();
-            let stem = format!("box_{}", m.name.trim_end_matches("_m").trim_end_matches("_v"));
-            box_plot(dir, &stem, &format!("{} over {over}", m.label), m.label, &data)?;
+            box_plot(dir, &box_stem(m.name), &format!("{} over {over}", m.label), m.label, &data)?;
         }
     }
     let mut written: Vec<String> = TABLE_FILES.iter().map(|f| f.to_string()).collect();
