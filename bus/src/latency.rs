@@ -38,7 +38,8 @@ impl LatencyHistogram {
         self.max_ns
     }
 
-    /// The `q` quantile (0..=1) in µs, to the bucket's upper edge; `None` without samples.
+    /// The `q` quantile (0..=1) in µs, to the bucket's upper edge but never above the largest
+    /// sample (a report had shown a p50 of 5.0 µs over a maximum of 4.629); `None` without samples.
     pub fn quantile_us(&self, q: f64) -> Option<f64> {
         if self.count == 0 {
             return None;
@@ -48,7 +49,7 @@ impl LatencyHistogram {
         for (i, b) in self.buckets.iter().enumerate() {
             seen += b;
             if seen >= rank {
-                return Some((i + 1) as f64);
+                return Some(((i + 1) as f64).min(self.max_ns as f64 / 1000.0));
             }
         }
         Some(self.max_ns as f64 / 1000.0)
@@ -72,5 +73,11 @@ mod tests {
         assert_eq!(h.count(), 101);
         assert_eq!(h.max_ns(), 5_000_000_000);
         assert_eq!(LatencyHistogram::default().quantile_us(0.5), None);
+        // every sample in one bucket, below its upper edge: the quantiles are the maximum
+        let mut one = LatencyHistogram::default();
+        for ns in [4_100, 4_629, 4_300] {
+            one.record(ns);
+        }
+        assert_eq!((one.quantile_us(0.5), one.quantile_us(0.99)), (Some(4.629), Some(4.629)));
     }
 }

@@ -155,7 +155,10 @@ fn print_summary(out: &Path, stats: &Stats, elapsed_s: f64, bytes: u64, stopped_
         println!("  skipped {n} ({})", skip_name(*why));
     }
     if stats.topics.is_empty() {
-        println!("  no telemetry arrived: is a gateway publishing where --connect points, under that --rig?");
+        println!(
+            "  no telemetry arrived: is a gateway publishing where the session connects (--connect or \
+             --zenoh-config), under that --rig?"
+        );
     }
 }
 

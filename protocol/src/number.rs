@@ -19,9 +19,28 @@ impl std::fmt::Display for Readable {
     }
 }
 
+/// The rule a value breaks, as an error states it: `rule` for a finite value, and that it must
+/// be a finite number for NaN or ±∞ (`K_P = inf: must be >= 0` reads as if inf were refused for
+/// its sign).
+pub fn finite_rule(value: f64, rule: &str) -> &str {
+    if value.is_finite() {
+        rule
+    } else {
+        "must be a finite number"
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_value_that_is_not_finite_is_told_so_whatever_the_rule() {
+        assert_eq!(finite_rule(-1.0, "must be >= 0"), "must be >= 0");
+        for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+            assert_eq!(finite_rule(v, "must be >= 0"), "must be a finite number");
+        }
+    }
 
     #[test]
     fn short_numbers_stay_as_they_are_and_long_ones_take_an_exponent() {

@@ -87,6 +87,13 @@ fn combinations_that_do_not_fit_are_refused() {
         &args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &node1]),
         "CANopen identifier",
     );
+    // Defect: a velocity scale that puts the fastest allowed speed outside the INTEGER32 target
+    // velocity passed (the master would have saturated every fast command)
+    let scale = write(dir.path(), "scale.toml", "velocity_units_per_rad_s = 1e30\n");
+    let with_scale =
+        args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &scale]);
+    assert_usage_error("controller", &with_scale, "velocity_units_per_rad_s = 1e30 turns [safety] speed_max_rad_s");
+    assert_usage_error("controller", &with_scale, "INTEGER32");
     // a sensor message on drive node 4's TPDO1 (0x184): the map's file is named, and what to change
     let dbc = std::fs::read_to_string(repo_root().join("config/rig-sensors.dbc")).unwrap();
     let on_tpdo = dbc.replace("BO_ 2566868993 RigPosition", "BO_ 388 RigPosition");

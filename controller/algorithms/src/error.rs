@@ -4,7 +4,7 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ControlError {
     /// A gain or limit has a value the algorithm cannot run with.
-    #[error("{what}.{name} = {}: {rule}", ehps_protocol::number::Readable(*value))]
+    #[error("{what}.{name} = {}: {}", ehps_protocol::number::Readable(*value), ehps_protocol::number::finite_rule(*value, rule))]
     InvalidGain {
         /// Which settings (`pid`, `bsmc`, `acpid.acnn`, …).
         what: &'static str,

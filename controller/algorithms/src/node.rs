@@ -318,6 +318,7 @@ impl ControllerNode {
                     ));
                 }
                 check_identifiers(&config.ids, &io.sensors, drive)?;
+                check_velocity_scale(config.safety.speed_max_rad_s, drive)?;
                 let master =
                     Cia402Master::new(drive.clone(), period_us).map_err(|e| ControlError::Config(e.to_string()))?;
                 // nothing runs until the drive reports operation enabled
@@ -795,6 +796,25 @@ impl Node for ControllerNode {
     fn poll_event(&mut self) -> Option<NodeEvent<ControlStep>> {
         self.events.pop()
     }
+}
+
+/// The master sends the speed in drive units as the INTEGER32 target velocity (0x60FF), saturated
+/// at its limits: the fastest speed the supervisor lets through must fit, or a command would reach
+/// the pump as another speed than the one asked for (a scale of 1e30 passed the drive
+/// configuration's own check, which knows no speed).
+fn check_velocity_scale(speed_max_rad_s: f64, drive: &DriveConfig) -> Result<(), ControlError> {
+    let units = speed_max_rad_s * drive.velocity_units_per_rad_s;
+    if units <= f64::from(i32::MAX) {
+        return Ok(());
+    }
+    Err(ControlError::Config(format!(
+        "velocity_units_per_rad_s = {} turns [safety] speed_max_rad_s = {} rad/s into {} drive units, beyond \
+         the target velocity's INTEGER32 range (at most {}): check the drive configuration's units",
+        ehps_protocol::number::Readable(drive.velocity_units_per_rad_s),
+        ehps_protocol::number::Readable(speed_max_rad_s),
+        ehps_protocol::number::Readable(units),
+        i32::MAX
+    )))
 }
 
 /// On a CANopen bus the native frames the controller sends and reads must not take a CANopen

@@ -279,9 +279,10 @@ impl Scenario {
             )));
         }
         self.validate_reference(stroke_m)?;
-        // (a rate that is not one, 3 Hz say, is `plant_steps_per_period`'s to name: judged against
-        // it, a short run had been told of its duration where the rate was the trouble)
-        if self.plant_steps_per_period().is_ok() && self.duration_s * self.rate_hz < 1.0 - 1e-9 {
+        // the rate first: a rate that is not one (3 Hz) had been told as a duration shorter than
+        // its period
+        self.plant_steps_per_period()?;
+        if self.duration_s * self.rate_hz < 1.0 - 1e-9 {
             // shorter than one control period, a run has no step to take and nothing to report
             return Err(ControlError::Scenario(format!(
                 "duration_s = {} is shorter than one control period (1/rate_hz = {} s)",
@@ -319,12 +320,18 @@ impl Scenario {
     /// uses of a scenario (with its seed), where the node's settings give the rate and duration
     /// and the plant is the plant.
     pub fn validate_reference(&self, stroke_m: f64) -> Result<(), ControlError> {
-        if let ReferenceSpec::Sine { period_s, .. } = &self.reference {
+        if let ReferenceSpec::Sine { period_s, offset_m, amplitude_m } = &self.reference {
             if !(period_s.is_finite() && *period_s > 0.0) {
                 return Err(ControlError::Scenario(format!(
                     "reference.period_s = {} must be > 0",
                     ehps_protocol::number::Readable(*period_s)
                 )));
+            }
+            // (a NaN had been told that the reference "spans [NaN, NaN] m")
+            for (key, v) in [("offset_m", offset_m), ("amplitude_m", amplitude_m)] {
+                if !v.is_finite() {
+                    return Err(ControlError::Scenario(format!("reference.{key} = {v} must be a finite number")));
+                }
             }
         }
         self.reference.check_loaded()?;
@@ -412,6 +419,18 @@ mod tests {
         };
         assert!(outside.validate(0.5).is_err());
         assert!(Scenario { duration_s: -1.0, ..Scenario::default() }.validate(0.5).is_err());
+        let nan = Scenario {
+            reference: ReferenceSpec::Sine { offset_m: 0.25, amplitude_m: f64::NAN, period_s: 1.0 },
+            ..Scenario::default()
+        };
+        assert_eq!(
+            nan.validate(0.5).unwrap_err().to_string(),
+            "scenario: reference.amplitude_m = NaN must be a finite number"
+        );
+        // the rate that is not one is named, not the duration it makes shorter than a period
+        let e =
+            Scenario { rate_hz: 3.0, duration_s: 0.1, ..Scenario::default() }.validate(0.5).unwrap_err().to_string();
+        assert!(e.contains("rate_hz"), "{e}");
     }
 
     /// Defect: with `kind = "from_plant"` a load's value beside it was dropped without a word

@@ -6,7 +6,7 @@ use ehps_protocol::number::Readable;
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum PlantError {
     /// A parameter has a non-physical or non-finite value.
-    #[error("parameter `{name}` = {} {rule}", Readable(*value))]
+    #[error("parameter `{name}` = {} {}", Readable(*value), ehps_protocol::number::finite_rule(*value, rule))]
     InvalidParameter {
         /// Name as on the model page (`m`, `beta_e`, …).
         name: &'static str,

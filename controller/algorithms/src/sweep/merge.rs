@@ -12,6 +12,7 @@ use super::plan::{Shard, SweepIdentity};
 use super::summary::ShardTiming;
 use super::{sweep_error, RunRow};
 use crate::ControlError;
+use ehps_protocol::AlgorithmId;
 
 /// What a sweep's output folder says about itself (`sweep.json`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -71,17 +72,54 @@ fn identity_difference(a: &SweepIdentity, b: &SweepIdentity) -> String {
     if a.duration_s != b.duration_s {
         differences.push(format!("--duration {} vs {}", duration(a.duration_s), duration(b.duration_s)));
     }
-    if a.total_runs != b.total_runs || differences.is_empty() {
-        // only an edited manifest gets here with nothing else different
+    if differences.is_empty() {
+        // only an edited manifest gets here with nothing else different (the run count follows
+        // from the rest: `check_manifest`), so it is not told beside a real difference
         differences.push(format!("{} vs {} runs in all (an edited sweep.json?)", a.total_runs, b.total_runs));
     }
     differences.join("; ")
 }
 
+/// A manifest no sweep writes (a hand-edited or damaged `sweep.json`): a slice outside 1..=n, an
+/// algorithm that is none, a duration no sweep takes, or a run count that is not cases and draws
+/// times algorithms. Why: such a manifest had merged, and its nonsense went on into the merged
+/// `sweep.json`; a shard 0 would also have wrapped in `Shard::has_unit`.
+fn check_manifest(s: &ShardRows) -> Result<(), ControlError> {
+    let bad = |what: String| Err(sweep_error(format!("{}/sweep.json: {what} (an edited sweep.json?)", s.source)));
+    let (shard, id) = (s.manifest.shard, &s.manifest.identity);
+    if shard.k == 0 || shard.k > shard.n {
+        return bad(format!("shard {shard} is not a slice: K/N needs 1 <= K <= N"));
+    }
+    if let Some(a) = id.algorithms.iter().find(|a| !AlgorithmId::ALL.iter().any(|known| known.name() == *a)) {
+        return bad(format!("`{a}` is not an algorithm"));
+    }
+    if id.algorithms.is_empty() {
+        return bad("no algorithm".to_string());
+    }
+    if let Some(d) = id.duration_s.filter(|&d| !crate::scenario::is_valid_duration(d)) {
+        return bad(format!("duration_s = {d} is no sweep's --duration"));
+    }
+    let units = (id.cases.len() as u64).checked_add(id.monte_carlo_runs);
+    if units.and_then(|u| u.checked_mul(id.algorithms.len() as u64)) != Some(id.total_runs) {
+        return bad(format!(
+            "total_runs = {} is not ({} cases + {} draws) × {} algorithms",
+            id.total_runs,
+            id.cases.len(),
+            id.monte_carlo_runs,
+            id.algorithms.len()
+        ));
+    }
+    Ok(())
+}
+
 /// The rows of all `shards` by index, after checking they are one sweep's (same identity, same
-/// shard count), each shard given once, every run present exactly once.
+/// shard count), each shard given once, every run present exactly once and in the shard that
+/// runs it.
 pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), ControlError> {
     let first = shards.first().ok_or_else(|| sweep_error("no shard folder given"))?;
+    for s in shards {
+        check_manifest(s)?;
+    }
     let identity = &first.manifest.identity;
     let n = first.manifest.shard.n;
     let mut seen_shards: BTreeMap<u64, &str> = BTreeMap::new();
@@ -112,6 +150,13 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
                 return Err(sweep_error(format!(
                     "{} has run {}, beyond the sweep's {} runs",
                     s.source, r.index, identity.total_runs
+                )));
+            }
+            let unit = r.index / identity.algorithms.len() as u64;
+            if !s.manifest.shard.has_unit(unit) {
+                return Err(sweep_error(format!(
+                    "{} has run {}, which is not shard {}'s (a runs.json moved between shards?)",
+                    s.source, r.index, s.manifest.shard
                 )));
             }
             if by_index.insert(r.index, r.clone()).is_some() {
@@ -195,12 +240,40 @@ mod tests {
         let mut edited = a.clone();
         edited.manifest.identity.total_runs += 1;
         let e = merge(&[edited, b.clone()]).unwrap_err().to_string();
-        assert!(e.contains("runs in all (an edited sweep.json?)"), "{e}");
+        assert!(e.contains("total_runs") && e.ends_with("(an edited sweep.json?)"), "{e}");
         let three = shard(3, 3, id, &[]);
         assert!(merge(&[a.clone(), three]).unwrap_err().to_string().contains("the same way"));
-        let mut dup = b.clone();
+        let mut dup = a.clone();
         dup.rows.push(a.rows[0].clone());
-        assert!(merge(&[a, dup]).unwrap_err().to_string().contains("appears twice"));
+        assert!(merge(&[dup, b.clone()]).unwrap_err().to_string().contains("appears twice"));
         assert!(merge(&[]).is_err());
+        // Defect: a row in another shard's runs.json merged as if it were that shard's
+        let (mut rest, mut moved) = (a.clone(), b.clone());
+        moved.rows.push(rest.rows.remove(0));
+        let e = merge(&[rest, moved]).unwrap_err().to_string();
+        assert!(e.contains("which is not shard 2/2's"), "{e}");
+    }
+
+    /// Defect: manifests no sweep writes merged, and their values went on into the merged
+    /// `sweep.json` (or, for shard 0, would have wrapped in `Shard::has_unit`).
+    #[test]
+    fn a_manifest_no_sweep_writes_is_refused_naming_what() {
+        let p = plan(&SweepOptions::default()).unwrap();
+        let whole = shard(1, 1, &p.identity, &p.shard_runs(Shard::ALL));
+        assert!(merge(std::slice::from_ref(&whole)).is_ok());
+        let edits: [(fn(&mut Manifest), &str); 6] = [
+            (|m| m.shard = Shard { k: 0, n: 1 }, "shard 0/1 is not a slice"),
+            (|m| m.shard = Shard { k: 7, n: 3 }, "shard 7/3 is not a slice"),
+            (|m| m.identity.algorithms[0] = "nonsense".into(), "`nonsense` is not an algorithm"),
+            (|m| m.identity.algorithms.clear(), "no algorithm"),
+            (|m| m.identity.duration_s = Some(-1.0), "duration_s = -1"),
+            (|m| m.identity.monte_carlo_runs += 1, "total_runs"),
+        ];
+        for (edit, needle) in edits {
+            let mut s = whole.clone();
+            edit(&mut s.manifest);
+            let e = merge(&[s]).unwrap_err().to_string();
+            assert!(e.contains("shard1/sweep.json: ") && e.contains(needle), "{needle}: {e}");
+        }
     }
 }

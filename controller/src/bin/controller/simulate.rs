@@ -21,7 +21,7 @@ use ehps_control::figures::{figures, Decimator, Series, TrackingPoint, FIGURE_FI
 /// Arguments of `controller simulate`.
 #[derive(Debug, clap::Args)]
 pub struct SimulateArgs {
-    /// Algorithm to run.
+    /// Algorithm to run, one or `all`.
     #[arg(long, value_enum, default_value = "all")]
     algorithm: AlgorithmArg,
     /// Scenario TOML (reference, duration, rate, sensors, load); default: the paper's.

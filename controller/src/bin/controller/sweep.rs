@@ -58,7 +58,7 @@ pub struct SweepArgs {
     /// Simulated time of every run, s (overrides the scenarios).
     #[arg(long)]
     duration: Option<f64>,
-    /// Algorithm(s) to run.
+    /// Algorithm to run, one or `all`.
     #[arg(long, value_enum, default_value = "all")]
     algorithm: AlgorithmArg,
     /// Controller settings overrides (TOML: [pid], [acpid], [bsmc], [proposed]).
