@@ -261,7 +261,8 @@ mod tests {
         let p = plan(&SweepOptions::default()).unwrap();
         let whole = shard(1, 1, &p.identity, &p.shard_runs(Shard::ALL));
         assert!(merge(std::slice::from_ref(&whole)).is_ok());
-        let edits: [(fn(&mut Manifest), &str); 6] = [
+        type Edit = fn(&mut Manifest);
+        let edits: [(Edit, &str); 6] = [
             (|m| m.shard = Shard { k: 0, n: 1 }, "shard 0/1 is not a slice"),
             (|m| m.shard = Shard { k: 7, n: 3 }, "shard 7/3 is not a slice"),
             (|m| m.identity.algorithms[0] = "nonsense".into(), "`nonsense` is not an algorithm"),
