@@ -62,10 +62,44 @@ impl BusArgs {
         Ok(faults)
     }
 
+    /// Refuses a `--record` file that exists and holds something other than a candump log: one of
+    /// the user's own files (node settings, a DBC, a scenario; the command's inputs among them),
+    /// which creating the recording would truncate. A log of an earlier run, or an empty file,
+    /// is overwritten as before. Why: `--record config/plant-node.toml`, a completion slip, had
+    /// emptied the file the run had just read its settings from.
+    pub fn check_record_target(&self) -> anyhow::Result<()> {
+        use std::io::{BufRead, Read};
+        let Some(path) = self.record.as_deref() else { return Ok(()) };
+        // not there, or a folder or unreadable: creating the recording names that trouble
+        let Ok(file) = std::fs::File::open(path) else { return Ok(()) };
+        if path.is_dir() {
+            return Ok(());
+        }
+        let mut reader = std::io::BufReader::new(file.take(64 * 1024));
+        let mut line = String::new();
+        loop {
+            line.clear();
+            match reader.read_line(&mut line) {
+                Ok(0) => return Ok(()), // empty, or blank lines only
+                Ok(_) if line.trim().is_empty() => continue,
+                Ok(_) if ehps_protocol::candump::parse_line(line.trim_end()).is_ok() => return Ok(()),
+                // text of another kind, or bytes that are not text
+                _ => break,
+            }
+        }
+        let first: String = line.trim_end().chars().take(60).collect();
+        Err(usage(format!(
+            "--record {}: the file exists and is not a candump log (it begins `{first}`): recording would \
+             overwrite it; pick another --record, or remove the file if it is not needed",
+            path.display()
+        )))
+    }
+
     /// The same, passing on the extended frames with these 29-bit identifiers (the sensor map's
     /// messages); other extended frames are counted and dropped in the transport.
     pub fn open_passing(&self, sends_frames: bool, extended_ids: &[u32]) -> anyhow::Result<RigTransport> {
         let faults = self.check_faults(sends_frames)?;
+        self.check_record_target()?;
         let mut socket = SocketCan::open(&self.bus).map_err(open_error)?;
         socket.pass_extended(extended_ids);
         let bus = AnyTransport::SocketCan(socket);

@@ -267,18 +267,26 @@ pub fn check_output_names(dir: &std::path::Path, names: &[&str]) -> anyhow::Resu
     }
 }
 
+/// Whether two paths name one file: the same device and inode, so a symbolic or hard link, or
+/// `./u.csv` beside `u.csv`, is the file itself. False when either is not there.
+fn same_file(a: &std::path::Path, b: &std::path::Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    match (std::fs::metadata(a), std::fs::metadata(b)) {
+        (Ok(a), Ok(b)) => a.dev() == b.dev() && a.ino() == b.ino(),
+        _ => false,
+    }
+}
+
 /// Fails with a usage error when the output file `output` is one of the command's input files
-/// (`inputs`: each option's name and path), by another name too (`./u.csv`, a link). Why: the
-/// output is created, so truncated, and the input was gone once the run had read it.
+/// (`inputs`: each option's name and path), by another name too (`./u.csv`, a symbolic or hard
+/// link). Why: the output is created, so truncated, and the input was gone once the run had read
+/// it.
 pub fn check_output_is_not_an_input(
     output_option: &str,
     output: &std::path::Path,
     inputs: &[(&str, &std::path::Path)],
 ) -> anyhow::Result<()> {
-    let Ok(out) = output.canonicalize() else {
-        return Ok(()); // not there yet: no input can be it
-    };
-    match inputs.iter().find(|(_, p)| p.canonicalize().is_ok_and(|p| p == out)) {
+    match inputs.iter().find(|(_, p)| same_file(output, p)) {
         Some((option, p)) => Err(usage(format!(
             "{output_option} {} is the {option} file {}: writing it would destroy it; pick another {output_option}",
             output.display(),

@@ -184,3 +184,26 @@ pub fn figures(dir: &Path, series: &[Series]) -> anyhow::Result<()> {
     both(dir, "tracking", "Tracking performance (Fig. 4)", "position x [mm]", series, true, |p| p.x_m * 1e3)?;
     both(dir, "error", "Tracking error x_d - x (Fig. 5)", "error [mm]", series, false, |p| p.error_m() * 1e3)
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    /// The list that callers check before a run ([`FIGURE_FILES`]) is what [`figures`] writes:
+    /// a name added to one and not the other would go unchecked.
+    #[test]
+    fn figure_files_are_the_files_figures_writes() {
+        let dir = std::env::temp_dir().join(format!("ehps-figures-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let points = (0..10).map(|k| TrackingPoint { t_s: k as f64 * 0.1, x_ref_m: 0.25, x_m: 0.24 }).collect();
+        figures(&dir, &[Series { name: "pid", points }]).unwrap();
+        let mut written: Vec<String> =
+            std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        written.sort();
+        let mut listed: Vec<String> = FIGURE_FILES.iter().map(|f| f.to_string()).collect();
+        listed.sort();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(written, listed);
+    }
+}

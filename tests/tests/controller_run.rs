@@ -33,3 +33,27 @@ fn a_reference_outside_the_stroke_or_its_soft_limits_is_refused_before_the_bus_i
         ["run", "--bus", "nosuchcan9", "--algorithm", "pid", "--node-config", &bad_safety].map(String::from).to_vec();
     assert_usage_error("controller", &a, "stroke_min_m");
 }
+
+/// Defect: `--record` naming one of the user's files (here the node settings the run had just
+/// read) truncated it when the bus opened. A file that is not a candump log is refused before
+/// the bus is touched; an earlier recording is overwritten as before.
+#[test]
+fn a_record_file_that_is_not_a_candump_log_is_refused_and_left_alone() {
+    let dir = tempfile::tempdir().unwrap();
+    let settings = "rate_hz = 500.0\n";
+    let node = write_file(dir.path(), "node.toml", settings);
+    for (program, first) in [("controller", ["run", "--algorithm", "pid"].as_slice()), ("plant-emulator", &["run"])] {
+        let args: Vec<String> = first
+            .iter()
+            .chain(&["--bus", "nosuchcan9", "--node-config", &node, "--record", &node])
+            .map(|s| s.to_string())
+            .collect();
+        assert_usage_error(program, &args, &format!("--record {node}: the file exists and is not a candump log"));
+        assert_eq!(std::fs::read_to_string(&node).unwrap(), settings, "{program}: the settings as they were");
+        // an earlier recording passes the check: the run goes on to the bus, which is not there
+        let log = write_file(dir.path(), "earlier.log", "(1700000000.000100) vcan0 101#1A03093D6400CC00\n");
+        let args: Vec<String> =
+            first.iter().chain(&["--bus", "nosuchcan9", "--record", &log]).map(|s| s.to_string()).collect();
+        assert_usage_error(program, &args, "nosuchcan9");
+    }
+}

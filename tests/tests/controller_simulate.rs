@@ -165,6 +165,28 @@ fn a_folder_in_the_way_of_an_output_file_is_refused_before_the_runs() {
     }
 }
 
+/// Defect: a reference CSV in `--out` under an output's name (`pid.csv`) was overwritten by the
+/// run it had just given its reference to.
+#[test]
+fn an_output_that_is_one_of_the_runs_inputs_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    let trajectory = "t,x\n0,0.25\n1,0.3\n";
+    let csv = write_file(&out, "pid.csv", trajectory);
+    let scenario = write_file(
+        dir.path(),
+        "csv.toml",
+        &format!("duration_s = 0.01\n[reference]\nkind = \"csv\"\npath = \"{csv}\"\n"),
+    );
+    let args: Vec<String> = ["simulate", "--algorithm", "pid", "--scenario", &scenario, "--out", out.to_str().unwrap()]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    assert_usage_error("controller", &args, &format!("is the scenario's reference CSV file {csv}"));
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), trajectory);
+}
+
 #[test]
 fn bundled_node_configurations_parse() {
     // the files document every key: a typo there would mislead a user

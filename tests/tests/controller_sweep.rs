@@ -165,6 +165,7 @@ fn writes_rows_summary_figures_and_shards_merge_into_the_whole() {
         assert_ne!(text, trajectory, "{needle}: the spoiling took");
         std::fs::write(spoiled.join("worst_pid.csv"), text).unwrap();
         assert_usage_error("controller", &merge_spoiled(), needle);
+        assert!(!dir.join("spoiled-merge").exists(), "{needle}: a refused merge leaves no folder");
     }
 
     // a slice missing, or given twice

@@ -67,3 +67,19 @@ fn a_demo_that_ends_before_two_seconds_shows_no_figure_after_two_seconds() {
     assert!(row[2].parse::<f64>().unwrap() > 0.0, "max|e| over the run is a figure: {stdout}");
     assert!(stderr.contains("max|e| t>=2s has no sample"), "{stderr}");
 }
+
+/// A folder where the demo's or the soak's report goes is refused before the run (found after
+/// it, the run's minutes were lost with exit 1).
+#[test]
+fn a_folder_in_the_way_of_a_report_is_refused_before_the_run() {
+    let dir = tempfile::tempdir().unwrap();
+    for (command, blocker) in [("demo", "tracking.svg"), ("demo", "metrics.json"), ("soak", "soak.json")] {
+        let out = dir.path().join(command);
+        let blocked = out.join(blocker);
+        std::fs::create_dir_all(&blocked).unwrap();
+        let mut args: Vec<String> = [command, "--out", out.to_str().unwrap()].iter().map(|s| s.to_string()).collect();
+        args.extend(if command == "demo" { ["--duration", "0.1"] } else { ["--minutes", "0.01"] }.map(String::from));
+        assert_usage_error("gateway", &args, &format!("{} is a folder", blocked.display()));
+        std::fs::remove_dir(&blocked).unwrap();
+    }
+}

@@ -85,9 +85,14 @@ fn bad_input_exits_2_with_a_message_that_names_the_problem() {
     let inputs = dir.path().join("inputs");
     std::fs::create_dir(&inputs).unwrap();
     let csv = write_file(&inputs, "u.csv", "t,u\n0,1\n0.0001,1\n");
+    let (hard, soft) = (inputs.join("hard.csv"), inputs.join("soft.csv"));
+    std::fs::hard_link(&csv, &hard).unwrap();
+    std::os::unix::fs::symlink(&csv, &soft).unwrap();
     for (output, needle) in [
         (csv.clone(), "is the --input file"),
         (format!("{}/../inputs/./u.csv", inputs.display()), "is the --input file"),
+        (hard.display().to_string(), "is the --input file"),
+        (soft.display().to_string(), "is the --input file"),
         (params.clone(), "is the --params file"),
     ] {
         let args: Vec<String> = ["simulate", "--input", &csv, "--params", &params, "--output", &output]

@@ -430,7 +430,7 @@ mod tests {
         // the rate that is not one is named, not the duration it makes shorter than a period
         let e =
             Scenario { rate_hz: 3.0, duration_s: 0.1, ..Scenario::default() }.validate(0.5).unwrap_err().to_string();
-        assert!(e.contains("rate_hz"), "{e}");
+        assert!(e.contains("divide 10000 Hz") && !e.contains("shorter"), "{e}");
     }
 
     /// Defect: with `kind = "from_plant"` a load's value beside it was dropped without a word

@@ -39,11 +39,13 @@ pub struct ShardRows {
     pub rows: Vec<RunRow>,
 }
 
-/// Lists numbers compactly for a message: `1, 3, 5 … (250 in all)`.
-fn some(indices: &[u64]) -> String {
-    let shown: Vec<String> = indices.iter().take(5).map(u64::to_string).collect();
-    if indices.len() > 5 {
-        format!("{} … ({} in all)", shown.join(", "), indices.len())
+/// Lists numbers compactly for a message: the first five of `count`, `1, 3, 5, 7, 9 … (250 in all)`.
+/// The caller finds only those five: a count read from a file (a manifest's runs, its `--shard
+/// 1/1000000000000`) would otherwise be a list of that many.
+fn some(mut first: impl Iterator<Item = u64>, count: u64) -> String {
+    let shown: Vec<String> = first.by_ref().take(5).map(|i| i.to_string()).collect();
+    if count > 5 {
+        format!("{} … ({count} in all)", shown.join(", "))
     } else {
         shown.join(", ")
     }
@@ -97,7 +99,7 @@ fn check_manifest(s: &ShardRows) -> Result<(), ControlError> {
         return bad("no algorithm".to_string());
     }
     if let Some(d) = id.duration_s.filter(|&d| !crate::scenario::is_valid_duration(d)) {
-        return bad(format!("duration_s = {d} is no sweep's --duration"));
+        return bad(format!("duration_s = {} is no sweep's --duration", ehps_protocol::number::Readable(d)));
     }
     let units = (id.cases.len() as u64).checked_add(id.monte_carlo_runs);
     if units.and_then(|u| u.checked_mul(id.algorithms.len() as u64)) != Some(id.total_runs) {
@@ -142,7 +144,8 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
             return Err(sweep_error(format!("shard {} is given twice ({other} and {})", s.manifest.shard, s.source)));
         }
     }
-    let missing_shards: Vec<u64> = (1..=n).filter(|k| !seen_shards.contains_key(k)).collect();
+    // (the shards given are distinct and within 1..=n: `check_manifest`, the test above)
+    let missing_shards = n - seen_shards.len() as u64;
     let mut by_index: BTreeMap<u64, RunRow> = BTreeMap::new();
     for s in shards {
         for r in &s.rows {
@@ -159,6 +162,14 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
                     s.source, r.index, s.manifest.shard
                 )));
             }
+            // the worst runs and their files are keyed by the row's algorithm
+            let algorithm = &identity.algorithms[(r.index % identity.algorithms.len() as u64) as usize];
+            if r.algorithm != *algorithm {
+                return Err(sweep_error(format!(
+                    "{} has run {} as `{}`, which is `{algorithm}`'s in this sweep (an edited runs.json?)",
+                    s.source, r.index, r.algorithm
+                )));
+            }
             if by_index.insert(r.index, r.clone()).is_some() {
                 return Err(sweep_error(format!("run {} appears twice (again in {})", r.index, s.source)));
             }
@@ -169,17 +180,12 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
     // a file: 10¹² would have been a list of 10¹² indices).
     let missing_count = identity.total_runs - by_index.len() as u64;
     if missing_count > 0 {
-        let first: Vec<String> =
-            (0..identity.total_runs).filter(|i| !by_index.contains_key(i)).take(5).map(|i| i.to_string()).collect();
-        let listed = if missing_count > 5 {
-            format!("{} … ({missing_count} in all)", first.join(", "))
-        } else {
-            first.join(", ")
-        };
-        let hint = if missing_shards.is_empty() {
+        let listed = some((0..identity.total_runs).filter(|i| !by_index.contains_key(i)), missing_count);
+        let hint = if missing_shards == 0 {
             "a shard's runs.json is incomplete".to_string()
         } else {
-            format!("shard(s) {} of {n} not given", some(&missing_shards))
+            let first = (1..=n).filter(|k| !seen_shards.contains_key(k));
+            format!("shard(s) {} of {n} not given", some(first, missing_shards))
         };
         let (runs, are) = if missing_count == 1 { ("run", "is") } else { ("runs", "are") };
         return Err(sweep_error(format!("{runs} {listed} {are} missing: {hint}")));
@@ -201,7 +207,7 @@ mod tests {
                 case: "c".into(),
                 kind: CaseKind::Tracking,
                 draw: None,
-                algorithm: "pid".into(),
+                algorithm: identity.algorithms[(index % identity.algorithms.len() as u64) as usize].clone(),
                 seed: 1,
                 params: BTreeMap::new(),
                 metrics: None,
@@ -252,6 +258,16 @@ mod tests {
         moved.rows.push(rest.rows.remove(0));
         let e = merge(&[rest, moved]).unwrap_err().to_string();
         assert!(e.contains("which is not shard 2/2's"), "{e}");
+        let mut renamed = a.clone();
+        renamed.rows[0].algorithm = "proposed".into();
+        let e = merge(&[renamed, b.clone()]).unwrap_err().to_string();
+        assert!(e.contains("has run 0 as `proposed`, which is `pid`'s"), "{e}");
+        // Defect: a slice of 10¹² shards (a sweep writes one for `--shard 1/1000000000000`) made a
+        // list of every missing shard and ran out of memory
+        let n = 1_000_000_000_000;
+        let thin = shard(1, n, id, &p.shard_runs(Shard { k: 1, n }));
+        let e = merge(&[thin]).unwrap_err().to_string();
+        assert!(e.contains("shard(s) 2, 3, 4, 5, 6 … (999999999999 in all) of 1000000000000 not given"), "{e}");
     }
 
     /// Defect: manifests no sweep writes merged, and their values went on into the merged

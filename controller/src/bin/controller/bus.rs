@@ -54,7 +54,7 @@ pub fn run(args: &RunArgs) -> anyhow::Result<()> {
     // only the reference and the seed drive a run on the bus
     scenario.validate_reference(nominal.l_m).map_err(usage)?;
     for (unused, instead) in scenario.unused_on_the_bus() {
-        tracing::warn!("the scenario's {unused} is not used by `controller run`: {instead} is");
+        tracing::warn!("the scenario's {unused} is not used by `controller run` (it uses {instead})");
     }
     let controllers = load_gains(args.gains.as_deref())?;
     let mut config: ControllerNodeConfig =

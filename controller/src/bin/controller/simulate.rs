@@ -58,15 +58,22 @@ struct MetricsJson {
 /// The scenario file (or the paper's), with a CSV reference read in: a relative CSV path is
 /// relative to the scenario file, as a sweep spec's paths are to the spec.
 pub fn load_scenario(path: Option<&Path>) -> anyhow::Result<Scenario> {
+    Ok(load_scenario_and_reference(path)?.0)
+}
+
+/// [`load_scenario`], with the reference CSV it read, if any.
+fn load_scenario_and_reference(path: Option<&Path>) -> anyhow::Result<(Scenario, Option<PathBuf>)> {
     let mut scenario = load_or_default(path, "scenario", Scenario::from_toml)?;
+    let mut reference_csv = None;
     if let ReferenceSpec::Csv { path: csv } = &scenario.reference {
         let csv = match path.and_then(Path::parent) {
             Some(dir) if csv.is_relative() => dir.join(csv),
             _ => csv.clone(),
         };
         scenario.reference = load_or_default(Some(&csv), "reference CSV", ReferenceSpec::table_from_csv)?;
+        reference_csv = Some(csv);
     }
-    Ok(scenario)
+    Ok((scenario, reference_csv))
 }
 
 /// The controller settings overrides (or the defaults).
@@ -74,8 +81,19 @@ pub fn load_gains(path: Option<&Path>) -> anyhow::Result<ControllerConfig> {
     load_or_default(path, "gains", ControllerConfig::from_toml)
 }
 
-fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
-    let mut scenario = load_scenario(args.scenario.as_deref())?;
+/// The run's setup, and the files it read (each with the option that named it), which no output
+/// may be.
+fn setup(args: &SimulateArgs) -> anyhow::Result<(StudySetup, Vec<(&'static str, PathBuf)>)> {
+    let (mut scenario, reference_csv) = load_scenario_and_reference(args.scenario.as_deref())?;
+    let inputs: Vec<(&'static str, PathBuf)> = [
+        ("--scenario", args.scenario.clone()),
+        ("scenario's reference CSV", reference_csv),
+        ("--plant", args.plant.clone()),
+        ("--gains", args.gains.clone()),
+    ]
+    .into_iter()
+    .filter_map(|(option, path)| path.map(|p| (option, p)))
+    .collect();
     if let Some(d) = args.duration {
         // named as the option, not as the scenario key it overrides
         ehps_cli::check_duration_up_to(d, MAX_DURATION_S, "")?;
@@ -97,8 +115,7 @@ fn setup(args: &SimulateArgs) -> anyhow::Result<StudySetup> {
     })?;
     let controllers = load_gains(args.gains.as_deref())?;
     scenario.validate(plant.l_m).map_err(usage)?;
-    scenario.plant_steps_per_period().map_err(usage)?;
-    Ok(StudySetup { plant, nominal: PlantParams::default(), controllers, scenario })
+    Ok((StudySetup { plant, nominal: PlantParams::default(), controllers, scenario }, inputs))
 }
 
 fn write_row(out: &mut impl Write, row: &study::StudyRow, values: &mut [f64]) -> std::io::Result<()> {
@@ -199,7 +216,7 @@ fn table(results: &BTreeMap<&'static str, MetricsJson>, order: &[AlgorithmId], s
 
 /// `controller simulate`.
 pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
-    let setup = setup(args)?;
+    let (setup, inputs) = setup(args)?;
     ehps_cli::create_output_dir(&args.out)?;
     let algorithms = args.algorithm.algorithms();
     // every file of the run, before the first algorithm runs: a folder in the way of the last
@@ -208,6 +225,10 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let names: Vec<&str> =
         ["metrics.json"].into_iter().chain(csvs.iter().map(String::as_str)).chain(FIGURE_FILES).collect();
     ehps_cli::check_output_names(&args.out, &names)?;
+    let inputs: Vec<(&str, &Path)> = inputs.iter().map(|(option, p)| (*option, p.as_path())).collect();
+    for name in &names {
+        ehps_cli::check_output_is_not_an_input("--out", &args.out.join(name), &inputs)?;
+    }
     let mut results = BTreeMap::new();
     let mut series = Vec::new();
     for (i, &a) in algorithms.iter().enumerate() {

@@ -279,8 +279,6 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
     }
     let shards = args.shards.iter().map(|d| read_shard(d)).collect::<anyhow::Result<Vec<_>>>()?;
     let (identity, rows) = merge(&shards).map_err(usage)?;
-    ehps_cli::create_output_dir(&args.out)?;
-    check_output_names(&args.out, &identity.algorithms)?;
     let worst = worst_runs(&rows);
     let mut trajectories = Vec::new();
     for (algorithm, &index) in &worst {
@@ -296,6 +294,9 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
         check_trajectory(&path, &points, row)?;
         trajectories.push((algorithm.clone(), index, points));
     }
+    // every check of the shards first: a refused merge leaves no folder behind
+    ehps_cli::create_output_dir(&args.out)?;
+    check_output_names(&args.out, &identity.algorithms)?;
     let mut timing: Vec<ShardTiming> = shards.iter().flat_map(|s| s.manifest.timing.clone()).collect();
     timing.sort_by(|a, b| a.shard.cmp(&b.shard));
     let manifest = Manifest { identity, shard: Shard::ALL, timing, worst };

@@ -11,6 +11,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::Context;
+use ehps_algorithms::study::MetricsAccumulator;
 use ehps_algorithms::sweep::merge::{Manifest, ShardRows};
 use ehps_algorithms::sweep::summary::{SweepTiming, METRIC_COLUMNS, TRACKING_METRICS};
 use ehps_algorithms::sweep::{RunRow, Summary, MONTE_CARLO};
@@ -142,9 +143,12 @@ pub fn output_files(algorithms: &[String]) -> Vec<String> {
 }
 
 /// A shard's `worst_<algorithm>.csv` checked against the row of the run it is said to hold: one
-/// point per control step, every value finite, and its largest |e| the row's max|e|, bit for bit
-/// (both are the same f64s, printed and read back exactly). Why: a merge had taken a file cut
-/// short, a header alone, a NaN or another run's file, and drawn it as the sweep's worst run.
+/// point per control step at t = k·dt, every value finite, and the figures the study computes
+/// from e and u (max|e|, RMS e, max|e| after 2 s, IAE, RMS u, max|u|) those of the row, bit for
+/// bit: the file holds the same f64s the run fed its [`MetricsAccumulator`], printed and read
+/// back exactly. Why: a merge had taken a file cut short, a header alone, a NaN or another run's
+/// file, and drawn it as the sweep's worst run (max|e| alone is every run's when it is the
+/// reference's start away from the piston).
 pub fn check_trajectory(path: &Path, points: &[TrajectoryPoint], row: &RunRow) -> anyhow::Result<()> {
     let Some(m) = &row.metrics else {
         return Err(usage(format!("{}: run {} has no figures, so it is no one's worst", path.display(), row.index)));
@@ -163,9 +167,28 @@ pub fn check_trajectory(path: &Path, points: &[TrajectoryPoint], row: &RunRow) -
     if let Some(i) = points.iter().position(|p| ![p.t_s, p.x_d_m, p.x_m, p.e_m, p.u_v].iter().all(|v| v.is_finite())) {
         return Err(refuse(format!("line {} holds a value that is not finite", i + 2)));
     }
-    let max_e = points.iter().fold(0.0_f64, |a, p| a.max(p.e_m.abs()));
-    if max_e != m.max_abs_error_m {
-        return Err(refuse(format!("its max|e| is {max_e} m where runs.json has {} m", m.max_abs_error_m)));
+    // the study's t is k·dt, so the second point's t is dt itself
+    let dt = points.get(1).map_or(0.0, |p| p.t_s);
+    if let Some(k) = points.iter().enumerate().position(|(k, p)| p.t_s != k as f64 * dt) {
+        return Err(refuse(format!("line {} has t = {} where step {k} is at {}", k + 2, points[k].t_s, k as f64 * dt)));
+    }
+    let mut acc = MetricsAccumulator::default();
+    for p in points {
+        acc.add(p.t_s, p.e_m, p.u_v, dt);
+    }
+    let f = acc.finish();
+    let mut figures = vec![
+        ("max|e|", f.max_abs_error_m, m.max_abs_error_m),
+        ("RMS e", f.rms_error_m, m.rms_error_m),
+        ("max|e| after 2 s", f.max_abs_error_steady_m, m.max_abs_error_steady_m),
+        ("RMS u", f.rms_u_v, m.rms_u_v),
+        ("max|u|", f.max_abs_u_v, m.max_abs_u_v),
+    ];
+    if points.len() > 1 {
+        figures.push(("IAE", f.iae_m_s, m.iae_m_s)); // (one point gives no dt)
+    }
+    if let Some((name, file, row)) = figures.into_iter().find(|(_, file, row)| file != row) {
+        return Err(refuse(format!("its {name} is {file} where runs.json has {row}")));
     }
     Ok(())
 }
@@ -249,8 +272,85 @@ pub fn read_shard(dir: &Path) -> anyhow::Result<ShardRows> {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    /// A run of 50 steps whose max|e| is 0.15 m at t = 0 (the reference starts that far from
+    /// the piston), the rest of it scaled by `shift`; its trajectory and its row.
+    fn run(shift: f64, index: u64, algorithm: &str) -> (Vec<TrajectoryPoint>, RunRow) {
+        let dt = 1e-3;
+        let points: Vec<TrajectoryPoint> = (0..50)
+            .map(|k| {
+                let t_s = k as f64 * dt;
+                let e_m = if k == 0 { 0.15 } else { 0.01 * shift / k as f64 };
+                TrajectoryPoint { t_s, x_d_m: 0.4, x_m: 0.4 - e_m, e_m, u_v: shift * 2.0 }
+            })
+            .collect();
+        let mut acc = MetricsAccumulator::default();
+        points.iter().for_each(|p| acc.add(p.t_s, p.e_m, p.u_v, dt));
+        let row = RunRow {
+            index,
+            case: "c".into(),
+            kind: ehps_algorithms::sweep::CaseKind::Tracking,
+            draw: None,
+            algorithm: algorithm.into(),
+            seed: 1,
+            params: Default::default(),
+            metrics: Some(acc.finish()),
+            error: None,
+            wall_time_s: 0.0,
+        };
+        (points, row)
+    }
+
+    /// Two runs whose max|e| is the same (both have it at t = 0): the other run's file is told
+    /// apart by its other figures.
+    #[test]
+    fn another_runs_trajectory_is_refused_even_with_the_same_max_error() {
+        let ((a, row_a), (b, _)) = (run(1.0, 0, "pid"), run(2.0, 0, "pid"));
+        let path = Path::new("worst_pid.csv");
+        assert!(check_trajectory(path, &a, &row_a).is_ok());
+        let e = check_trajectory(path, &b, &row_a).unwrap_err().to_string();
+        assert!(e.contains("its RMS e is"), "{e}");
+        let mut late = a.clone();
+        late[7].t_s += 1e-6;
+        let e = check_trajectory(path, &late, &row_a).unwrap_err().to_string();
+        assert!(e.contains("line 9 has t = "), "{e}");
+    }
+
+    /// The names checked before a sweep ([`output_files`]) are what [`write_outputs`] writes: a
+    /// figure added to one and not the other would go unchecked.
+    #[test]
+    fn output_files_are_the_files_a_folder_gets() {
+        let dir = std::env::temp_dir().join(format!("ehps-sweep-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ((pid, pid_row), (proposed, proposed_row)) = (run(1.0, 0, "pid"), run(2.0, 1, "proposed"));
+        let algorithms = vec!["pid".to_string(), "proposed".to_string()];
+        let manifest = Manifest {
+            identity: ehps_algorithms::sweep::SweepIdentity {
+                fingerprint: "f".into(),
+                seed: 1,
+                cases: vec!["c".into()],
+                monte_carlo_runs: 0,
+                algorithms: algorithms.clone(),
+                duration_s: None,
+                total_runs: 2,
+            },
+            shard: ehps_algorithms::sweep::Shard::ALL,
+            timing: vec![],
+            worst: [("pid".to_string(), 0), ("proposed".to_string(), 1)].into_iter().collect(),
+        };
+        let worst = vec![("pid".to_string(), 0, pid), ("proposed".to_string(), 1, proposed)];
+        write_outputs(&dir, &manifest, &[pid_row, proposed_row], &worst).unwrap();
+        let mut written: Vec<String> =
+            std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        written.sort();
+        let mut listed = output_files(&algorithms);
+        listed.sort();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(written, listed);
+    }
 
     #[test]
     fn cells_with_commas_or_quotes_are_quoted() {
