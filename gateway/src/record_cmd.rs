@@ -101,6 +101,21 @@ fn create_part(out: &Path) -> anyhow::Result<(PathBuf, File)> {
     if !dir.is_dir() {
         return Err(usage(format!("--out {shown}: the directory {} does not exist; create it first", dir.display())));
     }
+    // the finished file is renamed over `--out`: an earlier recording is replaced, anything else
+    // (a README, the Zenoh configuration the session was opened with) is the user's to move
+    if let Ok(mut existing) = File::open(out) {
+        use std::io::Read;
+        let mut head = Vec::new();
+        if existing.by_ref().take(8).read_to_end(&mut head).is_ok()
+            && !head.is_empty()
+            && !ehps_recorder::begins_as_mcap(&head)
+        {
+            return Err(usage(format!(
+                "--out {shown}: the file exists and is not an MCAP recording: finishing would replace it; \
+                 pick another --out, or remove the file if it is not needed"
+            )));
+        }
+    }
     if out.extension().and_then(|e| e.to_str()) != Some("mcap") {
         tracing::warn!("--out {shown} does not end in .mcap: Foxglove Studio and Lichtblick look for that extension");
     }
@@ -327,6 +342,16 @@ mod tests {
         assert!(is_usage(&e) && e.to_string().contains("does not exist"), "{e}");
         let (part, _) = create_part(&out).unwrap();
         assert_eq!(part, dir.path().join("run.mcap.part"));
+        // Defect: any file at --out was replaced when the recording finished
+        let notes = dir.path().join("notes.mcap");
+        std::fs::write(&notes, "my notes\n").unwrap();
+        let e = create_part(&notes).unwrap_err();
+        assert!(is_usage(&e) && e.to_string().contains("is not an MCAP recording"), "{e}");
+        // an earlier recording (the magic, then anything) and an empty file are replaced
+        std::fs::write(&notes, b"\x89MCAP0\r\nrest").unwrap();
+        assert!(create_part(&notes).is_ok());
+        std::fs::write(&notes, b"").unwrap();
+        assert!(create_part(&notes).is_ok());
     }
 
     /// Without a gateway to connect to, the command fails at once, and leaves no file behind.

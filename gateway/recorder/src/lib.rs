@@ -52,6 +52,12 @@ pub const SCHEMA_ENCODING: &str = "jsonschema";
 /// The message encoding of every channel in the recording.
 pub const MESSAGE_ENCODING: &str = "json";
 
+/// Whether `head`, a file's first bytes, begins as an MCAP file does (its magic): what a caller
+/// about to replace a file asks, so that it replaces a recording and not another file.
+pub fn begins_as_mcap(head: &[u8]) -> bool {
+    head.starts_with(mcap::MAGIC)
+}
+
 /// One sample as the subscriber received it.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Incoming<'a> {
