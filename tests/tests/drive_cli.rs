@@ -94,6 +94,11 @@ fn combinations_that_do_not_fit_are_refused() {
         args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &scale]);
     assert_usage_error("controller", &with_scale, "velocity_units_per_rad_s = 1e30 turns [safety] speed_max_rad_s");
     assert_usage_error("controller", &with_scale, "INTEGER32");
+    // and one so small that every command rounds to 0 units (314 rad/s × 1e-3)
+    let scale = write(dir.path(), "tiny-scale.toml", "velocity_units_per_rad_s = 1e-3\n");
+    let with_scale =
+        args(&["run", "--bus", "nosuchcan7", "--algorithm", "pid", "--drive", "cia402", "--drive-config", &scale]);
+    assert_usage_error("controller", &with_scale, "into 0.3141592653589793 drive units, fewer than 10");
     // a sensor message on drive node 4's TPDO1 (0x184): the map's file is named, and what to change
     let dbc = std::fs::read_to_string(repo_root().join("config/rig-sensors.dbc")).unwrap();
     let on_tpdo = dbc.replace("BO_ 2566868993 RigPosition", "BO_ 388 RigPosition");

@@ -798,22 +798,33 @@ impl Node for ControllerNode {
     }
 }
 
-/// The master sends the speed in drive units as the INTEGER32 target velocity (0x60FF), saturated
-/// at its limits: the fastest speed the supervisor lets through must fit, or a command would reach
-/// the pump as another speed than the one asked for (a scale of 1e30 passed the drive
-/// configuration's own check, which knows no speed).
+/// Fewest drive units the fastest allowed speed may be: one unit is then at most a tenth of it.
+const MIN_UNITS_AT_SPEED_MAX: f64 = 10.0;
+
+/// The master sends the speed in drive units as the INTEGER32 target velocity (0x60FF), rounded
+/// and saturated at its limits. The fastest speed the supervisor lets through must fit, or a
+/// command would reach the pump as another speed than the one asked for (a scale of 1e30 passed
+/// the drive configuration's own check, which knows no speed); and it must be some units, or
+/// every command would round to a standstill or a coarse step (a scale of 1e-3 rounds 314 rad/s
+/// to 0).
 fn check_velocity_scale(speed_max_rad_s: f64, drive: &DriveConfig) -> Result<(), ControlError> {
     let units = speed_max_rad_s * drive.velocity_units_per_rad_s;
-    if units <= f64::from(i32::MAX) {
+    let why = if units > f64::from(i32::MAX) {
+        format!("beyond the target velocity's INTEGER32 range (at most {})", i32::MAX)
+    } else if units < MIN_UNITS_AT_SPEED_MAX {
+        format!(
+            "fewer than {MIN_UNITS_AT_SPEED_MAX}, so one unit is more than a tenth of that speed and commands \
+             round to coarse steps or to 0"
+        )
+    } else {
         return Ok(());
-    }
+    };
     Err(ControlError::Config(format!(
-        "velocity_units_per_rad_s = {} turns [safety] speed_max_rad_s = {} rad/s into {} drive units, beyond \
-         the target velocity's INTEGER32 range (at most {}): check the drive configuration's units",
+        "velocity_units_per_rad_s = {} turns [safety] speed_max_rad_s = {} rad/s into {} drive units, {why}: \
+         check the drive configuration's units",
         ehps_protocol::number::Readable(drive.velocity_units_per_rad_s),
         ehps_protocol::number::Readable(speed_max_rad_s),
         ehps_protocol::number::Readable(units),
-        i32::MAX
     )))
 }
 
