@@ -64,6 +64,13 @@ const CHANNEL_CAPACITY: usize = 1024;
 /// How often pending updates are flushed when no sample brings them out.
 const FLUSH_INTERVAL: Duration = Duration::from_millis(10);
 
+/// How long the server waits, once stopping, for its connections to end by themselves. Why:
+/// axum's graceful shutdown waits for every one, and a client that never finishes its request
+/// (`GET /ap` and no more) or never reads its event stream kept `gateway demo` and `gateway
+/// dashboard` running for as long as it stayed (Ctrl-C twice did nothing). Past this, the
+/// connections are left to the runtime, which drops them as the program ends.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(1);
+
 fn unix_now_s() -> f64 {
     SystemTime::now().duration_since(SystemTime::UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
 }
@@ -194,13 +201,21 @@ impl Dashboard {
             .route("/api/state", get(state))
             .with_state(AppState { shared, stopping });
         tracing::info!("dashboard on {}", self.url());
-        let result = axum::serve(self.listener, app)
-            .with_graceful_shutdown(async move {
-                stop.await;
-                let _ = stop_tx.send(true);
-            })
-            .await
-            .map_err(DashboardError::Serve);
+        let mut stopped = stop_tx.subscribe();
+        let server = axum::serve(self.listener, app).with_graceful_shutdown(async move {
+            stop.await;
+            let _ = stop_tx.send(true);
+        });
+        let result = tokio::select! {
+            result = server => result.map_err(DashboardError::Serve),
+            _ = async {
+                let _ = stopped.wait_for(|s| *s).await;
+                tokio::time::sleep(SHUTDOWN_GRACE).await;
+            } => {
+                tracing::debug!("dashboard: connections still open {SHUTDOWN_GRACE:?} after the stop, left behind");
+                Ok(())
+            }
+        };
         let _ = flusher.await;
         let _ = subscriber.undeclare().await;
         let _ = tokens.undeclare().await;

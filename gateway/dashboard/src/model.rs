@@ -136,11 +136,12 @@ impl KeyLoss {
     /// only). A number at or below the last one means the gateway restarted: the count goes on
     /// from it, nothing lost.
     pub fn on_sample(&mut self, seq: Option<u64>) {
-        self.received += 1;
+        self.received = self.received.saturating_add(1);
         if let Some(seq) = seq {
             if let Some(last) = self.last {
                 if seq > last {
-                    self.lost += seq - last - 1;
+                    // saturating: a publisher's jump to 2⁶⁴ − 1 had wrapped the sums below
+                    self.lost = self.lost.saturating_add(seq - last - 1);
                 }
             }
             self.last = Some(seq);
@@ -278,9 +279,12 @@ impl Rig {
     }
 
     fn loss_view(&self) -> LossView {
-        let received: u64 = self.loss.iter().map(|l| l.received).sum();
-        let lost: u64 = self.loss.iter().map(|l| l.lost).sum();
-        let rate = if received + lost == 0 { 0.0 } else { lost as f64 / (received + lost) as f64 };
+        // saturating, and the rate in floating point: two keys' counts near 2⁶⁴ (a publisher's
+        // jumping sequence numbers) had wrapped to a small `lost` and a rate of 0
+        let received = self.loss.iter().fold(0u64, |a, l| a.saturating_add(l.received));
+        let lost = self.loss.iter().fold(0u64, |a, l| a.saturating_add(l.lost));
+        let all = received as f64 + lost as f64;
+        let rate = if all == 0.0 { 0.0 } else { lost as f64 / all };
         let by_key = Key::ALL
             .into_iter()
             .filter(|k| self.loss[k.index()].received > 0)
@@ -539,6 +543,19 @@ mod tests {
         assert!((u.loss.rate - 2.0 / 6.0).abs() < 1e-12);
         assert_eq!(u.loss.by_key["status/plant"].lost, 2);
         assert_eq!(u.loss.by_key["raw"].lost, 0);
+
+        // Defect: sequence numbers 0 then 2⁶⁴ − 1 on two keys wrapped the sum to a small count
+        // and the rate to 0
+        let mut hub = Hub::new(0.0);
+        let mut last = Vec::new();
+        for key in ["status/plant", "status/controller"] {
+            for seq in [0, u64::MAX] {
+                last = hub.on_sample(&format!("ehps/b/{key}"), status.as_bytes(), Some(seq), 0.1);
+            }
+        }
+        let u = updates(&last)[0];
+        assert_eq!(u.loss.lost, u64::MAX, "saturated, not wrapped");
+        assert!(u.loss.rate > 0.999, "{}", u.loss.rate);
         assert_eq!(u.plant.as_ref().map(|p| p.state), Some("running"));
     }
 

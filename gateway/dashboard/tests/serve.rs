@@ -104,3 +104,30 @@ fn received_of(state: &str) -> u64 {
         .and_then(|n| n.parse().ok())
         .unwrap_or(0)
 }
+
+/// Defect: a client that never finished its request (`GET /ap` and no more) kept the server,
+/// and with it `gateway demo` and `gateway dashboard`, running after the stop for as long as the
+/// client stayed. The server now ends within its grace period whatever the client does.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_half_sent_request_does_not_hold_the_stop() {
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
+    let publisher = zenoh::open(zconfig::loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
+    let viewer = zenoh::open(zconfig::loopback(&[], &[endpoint]).unwrap()).await.unwrap();
+    let dashboard = Dashboard::bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    let mut half = std::net::TcpStream::connect(addr).unwrap();
+    half.write_all(b"GET /ap").unwrap();
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    stop_tx.send(()).unwrap();
+    // the client stays connected throughout: before, the server waited for it
+    let ended = tokio::time::timeout(ehps_dashboard::SHUTDOWN_GRACE + Duration::from_secs(10), server).await;
+    assert!(ended.is_ok(), "the server did not end while a half-sent request stayed open");
+    ended.unwrap().unwrap().unwrap();
+    drop(half);
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}

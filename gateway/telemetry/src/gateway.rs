@@ -184,7 +184,9 @@ fn time_range(text: &str) -> Result<zenoh_util::time_range::TimeRange<SystemTime
     });
     match parsed {
         Ok(Ok(range)) => Ok(range),
-        Ok(Err(e)) => Err(format!("_time={text}: {e} (e.g. _time=[now(-5s)..])")),
+        // in words: zenoh's error text ends in its source's path on the machine that built the
+        // gateway, which the remote asker has no use for
+        Ok(Err(e)) => Err(format!("_time={text}: {} (e.g. _time=[now(-5s)..])", crate::zenoh_words(e))),
         Err(_) => Err(format!("_time={text}: not a time range (e.g. _time=[now(-5s)..])")),
     }
 }
@@ -195,6 +197,12 @@ fn time_range(text: &str) -> Result<zenoh_util::time_range::TimeRange<SystemTime
 /// selector names exactly (`…/history/<key>`), the latest sample in range on that key. The
 /// replies go out from a blocking thread: a reply waits while the asker's link is congested, and
 /// that must hold up neither the publishers nor the next query.
+/// History queries answered at once; one more is told the gateway is busy. Why: each query's
+/// replies go out on a blocking thread that waits on its asker, and an asker that does not read
+/// held its thread and a few MB of Zenoh's buffers: 200 unread queries took the gateway from
+/// 21 MB and 9 threads to 852 MB and 210, and kept the demo from ending until they went away.
+const MAX_HISTORY_SENDERS: usize = 4;
+
 async fn answer_history(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     history: Arc<Mutex<History<Arc<[u8]>>>>,
@@ -209,7 +217,13 @@ async fn answer_history(
             (key, plain.clone(), KeyExpr::try_from(plain).ok(), numbered)
         })
         .collect();
+    let senders = Arc::new(tokio::sync::Semaphore::new(MAX_HISTORY_SENDERS));
     while let Ok(query) = queryable.recv_async().await {
+        let Ok(permit) = senders.clone().try_acquire_owned() else {
+            let busy = format!("busy: {MAX_HISTORY_SENDERS} history queries are being answered; ask again shortly");
+            let _ = query.reply_err(busy).await;
+            continue;
+        };
         let range = match query.parameters().get("_time").map(time_range) {
             None => None,
             Some(Ok(r)) => Some(r),
@@ -242,6 +256,7 @@ async fn answer_history(
         }
         let sending = tokio::task::spawn_blocking(move || {
             use zenoh::Wait;
+            let _permit = permit; // released once every reply is out
             for (key, on, kept) in replies {
                 let encoding = if key == Key::Raw { Encoding::TEXT_PLAIN } else { Encoding::APPLICATION_JSON };
                 let payload = kept.payload.to_vec();
@@ -264,5 +279,7 @@ mod tests {
             assert!(super::time_range(bad).is_err(), "{bad}");
         }
         assert!(super::time_range("[now(-5s)..]").is_ok());
+        let e = super::time_range("now").expect_err("not a range");
+        assert!(!e.contains(".rs:") && !e.contains("/.cargo/"), "no build path in a reply: {e}");
     }
 }
