@@ -30,13 +30,19 @@ fn get(addr: std::net::SocketAddr, path: &str, limit: usize) -> String {
     String::from_utf8_lossy(&out).into_owned()
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn serves_the_page_the_state_and_the_events() {
+/// A publisher and a viewer session, loopback only, the viewer connected to the publisher; and a
+/// dashboard bound on a port of the system's choice.
+async fn sessions_and_a_dashboard() -> (zenoh::Session, zenoh::Session, Dashboard) {
     let endpoint = format!("tcp/127.0.0.1:{}", free_port());
     let publisher = zenoh::open(zconfig::loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
     let viewer = zenoh::open(zconfig::loopback(&[], &[endpoint]).unwrap()).await.unwrap();
-
     let dashboard = Dashboard::bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+    (publisher, viewer, dashboard)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn serves_the_page_the_state_and_the_events() {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let addr = dashboard.local_addr();
     assert_eq!(dashboard.url(), format!("http://127.0.0.1:{}/", addr.port()));
     let taken = Dashboard::bind(addr).await;
@@ -110,10 +116,7 @@ fn received_of(state: &str) -> u64 {
 /// client stayed. The server now ends within its grace period whatever the client does.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_half_sent_request_does_not_hold_the_stop() {
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port());
-    let publisher = zenoh::open(zconfig::loopback(std::slice::from_ref(&endpoint), &[]).unwrap()).await.unwrap();
-    let viewer = zenoh::open(zconfig::loopback(&[], &[endpoint]).unwrap()).await.unwrap();
-    let dashboard = Dashboard::bind("127.0.0.1:0".parse().unwrap()).await.unwrap();
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let addr = dashboard.local_addr();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
