@@ -179,6 +179,12 @@ pub async fn run_gateway<T: Transport>(
 /// remote query must not be able to do to the gateway: the panic is caught here.
 fn time_range(text: &str) -> Result<zenoh_util::time_range::TimeRange<SystemTime>, String> {
     use std::str::FromStr;
+    // zenoh's parser takes `now(-NaNs)` and `now(-infs)` and the range then holds every sample:
+    // a duration that is no number is the asker's mistake, answered as one
+    let lower = text.to_ascii_lowercase();
+    if lower.contains("nan") || lower.contains("inf") {
+        return Err(format!("_time={text}: a duration must be a number of units (e.g. _time=[now(-5s)..])"));
+    }
     let parsed = std::panic::catch_unwind(|| {
         zenoh_util::time_range::TimeRange::from_str(text).map(zenoh_util::time_range::TimeRange::resolve)
     });
@@ -275,7 +281,15 @@ async fn answer_history(
 mod tests {
     #[test]
     fn a_malformed_time_range_is_an_error_not_a_panic() {
-        for bad in ["[now(-s)..]", "[2026-01-01T00:00:00Z;-1s]", "[now(-5x)..]", "yesterday"] {
+        for bad in [
+            "[now(-s)..]",
+            "[2026-01-01T00:00:00Z;-1s]",
+            "[now(-5x)..]",
+            "yesterday",
+            "[now(-NaNs)..]",
+            "[now(-infs)..]",
+            "[now(-INFs)..now()]",
+        ] {
             assert!(super::time_range(bad).is_err(), "{bad}");
         }
         assert!(super::time_range("[now(-5s)..]").is_ok());
