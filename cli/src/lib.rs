@@ -257,8 +257,8 @@ pub fn create_output_dir(dir: &std::path::Path) -> anyhow::Result<()> {
 
 /// Fails with a usage error when one of the files `names` that a command will write into `dir`
 /// is a folder there (it would fail only once the work is done).
-pub fn check_output_names(dir: &std::path::Path, names: &[&str]) -> anyhow::Result<()> {
-    match names.iter().map(|n| dir.join(n)).find(|p| p.is_dir()) {
+pub fn check_output_names(dir: &std::path::Path, names: &[impl AsRef<str>]) -> anyhow::Result<()> {
+    match names.iter().map(|n| dir.join(n.as_ref())).find(|p| p.is_dir()) {
         Some(p) => Err(usage(format!(
             "{} is a folder: this command writes a file there; move it or pick another --out",
             p.display()

@@ -153,8 +153,7 @@ pub fn run(common: &CommonArgs, options: DemoOptions) -> anyhow::Result<DemoSumm
     ehps_cli::check_duration(duration_s, "")?;
     let interface = bus.clone().unwrap_or_else(|| "inproc".into());
     ehps_cli::create_output_dir(&out)?;
-    let names: Vec<&str> = ["metrics.json"].into_iter().chain(FIGURE_FILES).collect();
-    ehps_cli::check_output_names(&out, &names)?;
+    ehps_cli::check_output_names(&out, &[["metrics.json"].as_slice(), &FIGURE_FILES].concat())?;
     // Both watchdogs wait 100 periods rather than 3: the demo runs on desktops and virtual
     // machines, which stall for tens of ms now and then. A controller trip latches (the run then
     // ends, below); a plant's safe stop makes the controller arm afresh when the plant runs

@@ -42,8 +42,8 @@ pub struct ShardRows {
 /// Lists numbers compactly for a message: the first five of `count`, `1, 3, 5, 7, 9 … (250 in all)`.
 /// The caller finds only those five: a count read from a file (a manifest's runs, its `--shard
 /// 1/1000000000000`) would otherwise be a list of that many.
-fn some(mut first: impl Iterator<Item = u64>, count: u64) -> String {
-    let shown: Vec<String> = first.by_ref().take(5).map(|i| i.to_string()).collect();
+fn some(first: impl Iterator<Item = u64>, count: u64) -> String {
+    let shown: Vec<String> = first.take(5).map(|i| i.to_string()).collect();
     if count > 5 {
         format!("{} … ({count} in all)", shown.join(", "))
     } else {

@@ -221,9 +221,12 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     let algorithms = args.algorithm.algorithms();
     // every file of the run, before the first algorithm runs: a folder in the way of the last
     // CSV or a figure had stopped the command after the others' runs
-    let csvs: Vec<String> = algorithms.iter().map(|a| format!("{}.csv", a.name())).collect();
-    let names: Vec<&str> =
-        ["metrics.json"].into_iter().chain(csvs.iter().map(String::as_str)).chain(FIGURE_FILES).collect();
+    let names: Vec<String> = ["metrics.json"]
+        .into_iter()
+        .map(String::from)
+        .chain(algorithms.iter().map(|a| format!("{}.csv", a.name())))
+        .chain(FIGURE_FILES.map(String::from))
+        .collect();
     ehps_cli::check_output_names(&args.out, &names)?;
     let inputs: Vec<(&str, &Path)> = inputs.iter().map(|(option, p)| (*option, p.as_path())).collect();
     for name in &names {

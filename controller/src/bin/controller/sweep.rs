@@ -177,12 +177,6 @@ fn check_failures(summary: &Summary) -> anyhow::Result<()> {
     ))
 }
 
-/// Every file the folder will get for `algorithms`, none of them a folder there.
-fn check_output_names(out: &std::path::Path, algorithms: &[String]) -> anyhow::Result<()> {
-    let names = output_files(algorithms);
-    ehps_cli::check_output_names(out, &names.iter().map(String::as_str).collect::<Vec<_>>())
-}
-
 /// `controller sweep`.
 pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let shard: Shard = match &args.shard {
@@ -204,7 +198,7 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let plan = plan(args)?;
     let indices = plan.shard_runs(shard);
     ehps_cli::create_output_dir(&args.out)?;
-    check_output_names(&args.out, &plan.identity.algorithms)?;
+    ehps_cli::check_output_names(&args.out, &output_files(&plan.identity.algorithms))?;
     if indices.is_empty() {
         // a batch system's array may well be wider than the sweep: its folder still merges
         tracing::warn!("shard {shard} holds none of the sweep's {} runs: its folder lists none", plan.total_runs());
@@ -296,7 +290,7 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
     }
     // every check of the shards first: a refused merge leaves no folder behind
     ehps_cli::create_output_dir(&args.out)?;
-    check_output_names(&args.out, &identity.algorithms)?;
+    ehps_cli::check_output_names(&args.out, &output_files(&identity.algorithms))?;
     let mut timing: Vec<ShardTiming> = shards.iter().flat_map(|s| s.manifest.timing.clone()).collect();
     timing.sort_by(|a, b| a.shard.cmp(&b.shard));
     let manifest = Manifest { identity, shard: Shard::ALL, timing, worst };
