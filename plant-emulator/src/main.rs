@@ -97,6 +97,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         "stopped; commands received: {}",
         ehps_protocol::FrameClass::summary(&s.frames)
     );
+    warn_below_vacuum(node.plant());
     Ok(())
 }
 
@@ -131,7 +132,16 @@ fn run_canopen_rig(
         "stopped; drive {:?}",
         node.drive().drive_state()
     );
+    warn_below_vacuum(node.plant());
     Ok(())
+}
+
+/// A warning if the run's chamber pressure went below 0 Pa absolute (the model has no
+/// cavitation, so from there the run was not physical).
+fn warn_below_vacuum(plant: &Plant) {
+    if let Some(below) = plant.below_vacuum() {
+        tracing::warn!("{below}");
+    }
 }
 
 /// Where the node's settings came from, for an error about one of them.
@@ -194,6 +204,7 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params_file: Optio
     out.flush().with_context(|| format!("cannot write {}", output.display()))?;
     // the rows up to the divergence are written: they show how it set in
     run.map_err(|e| usage(format!("{e}. {} holds the rows before it", output.display())))?;
+    warn_below_vacuum(&plant);
     let s = plant.state();
     tracing::info!(
         steps = commands.len(),

@@ -37,11 +37,14 @@ fn writes_metrics_csvs_and_figures_for_every_algorithm() {
             "max_abs_u_v",
             "steps",
             "wall_time_s",
+            "lowest_pressure_pa",
         ] {
             assert!(m[key].is_number(), "{name}.{key} missing: {m}");
         }
         assert_eq!(m["steps"], 1000);
+        assert!(m.get("below_vacuum_from_s").is_none(), "the paper's case stays above vacuum: {m}");
     }
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("below 0 Pa"));
     for figure in ["tracking.png", "error.png"] {
         let bytes = std::fs::read(out.join(figure)).unwrap();
         assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "{figure} is not a PNG");
@@ -49,6 +52,34 @@ fn writes_metrics_csvs_and_figures_for_every_algorithm() {
     }
     let svg = std::fs::read_to_string(out.join("tracking.svg")).unwrap();
     assert!(svg.contains("<svg") && svg.contains("t [s]") && svg.contains("proposed"));
+}
+
+/// A pulling 2 kN load from t = 0, before the pressures have built (the robustness sweep's
+/// `load-2kN`): within 10 ms every algorithm's bore side goes below 0 Pa absolute, where the
+/// model, which has no cavitation, is not physical. The run says so, and metrics.json says how
+/// low and from when.
+#[test]
+fn a_run_below_vacuum_is_warned_of_and_recorded() {
+    let dir = tempfile::tempdir().unwrap();
+    let plant = write_file(dir.path(), "pull.toml", "F_ext = -2000.0\n");
+    let out = dir.path().join("study");
+    let scenario = repo_root().join("scenarios/paper-1khz-bus.toml");
+    let args = ["--scenario", scenario.to_str().unwrap(), "--plant", &plant, "--duration", "0.05"];
+    let o = run("controller", &[&["simulate", "--out", out.to_str().unwrap()][..], &args].concat());
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    for name in ["pid", "acpid", "bsmc", "proposed"] {
+        let m = &metrics[name];
+        let low = m["lowest_pressure_pa"].as_f64().unwrap();
+        let (from, until) = (m["below_vacuum_from_s"].as_f64().unwrap(), m["below_vacuum_until_s"].as_f64().unwrap());
+        assert!(low < -1e4 && from > 0.0 && from < 0.01 && until >= from, "{name}: {m}");
+        assert!(
+            stderr.lines().any(|l| l.contains("below 0 Pa absolute") && l.contains(&format!("algorithm=\"{name}\""))),
+            "{name}: {stderr}"
+        );
+    }
 }
 
 #[test]

@@ -79,11 +79,16 @@ fn writes_rows_summary_figures_and_shards_merge_into_the_whole() {
     }
     for column in
         ["max_abs_error_m", "max_abs_error_settled_m", "rms_error_m", "rms_u_v", "overshoot_m", "settling_time_s"]
+            .into_iter()
+            .chain(["lowest_pressure_pa", "below_vacuum_from_s", "below_vacuum_until_s"])
     {
         assert!(header.contains(&column), "runs.csv lacks {column}");
     }
     assert!(rows.iter().all(|r| r.split(',').count() == header.len()), "{csv}");
     assert_eq!(rows_without_time(&whole).len(), RUNS);
+    // every run's lowest chamber pressure, which no other figure holds
+    let lowest = |r: &Value| r["metrics"]["lowest_pressure_pa"].as_f64();
+    assert!(rows_without_time(&whole).iter().all(|r| lowest(r).is_some_and(|p| p.is_finite() && p < 2e7)), "{csv}");
 
     let summary = json(&whole.join("summary.json"));
     assert_eq!((summary["runs"].as_u64(), summary["failed"].as_u64()), (Some(RUNS as u64), Some(0)));

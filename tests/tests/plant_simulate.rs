@@ -22,6 +22,33 @@ fn simulates_the_bundled_example() {
     assert!((at_1_5[1] - 0.25 - 0.083).abs() < 0.005, "x(1.5 s) = {}", at_1_5[1]);
     // every value finite and the position within the stroke
     assert!(rows.iter().all(|r| r.iter().all(|v| v.is_finite()) && (0.0..=0.5).contains(&r[1])));
+    assert!(
+        rows.iter().all(|r| r[3] > 0.0 && r[4] > 0.0) && !String::from_utf8_lossy(&o.stderr).contains("below 0 Pa")
+    );
+}
+
+/// Full command out for 0.5 s, then full command back while the piston still moves: the pump
+/// drains the chamber the piston is still expanding below 0 Pa absolute (the model has no
+/// cavitation). The run completes, its rows show it, and the run warns from when.
+#[test]
+fn a_reversal_at_full_speed_below_vacuum_is_warned_of() {
+    let dir = tempfile::tempdir().unwrap();
+    let rows: String =
+        (0..10_000).map(|i| format!("{},{}\n", i as f64 * 1e-4, if i < 5000 { 10 } else { -10 })).collect();
+    let input = write_file(dir.path(), "u.csv", &format!("t,u\n{rows}"));
+    let out = dir.path().join("s.csv");
+    let o = run("plant-emulator", &["simulate", "--input", &input, "--output", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(&out).unwrap();
+    let first_below = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').map(|f| f.parse::<f64>().unwrap()).collect::<Vec<_>>())
+        .find(|r| r[3] < 0.0 || r[4] < 0.0)
+        .expect("a row below vacuum");
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let warning = stderr.lines().find(|l| l.contains("below 0 Pa absolute")).unwrap_or_else(|| panic!("{stderr}"));
+    assert!(warning.contains(&format!("from t = {:.4} s", first_below[0])), "{warning} vs {first_below:?}");
 }
 
 #[test]

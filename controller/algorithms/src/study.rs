@@ -6,7 +6,7 @@
 
 use std::ops::ControlFlow;
 
-use ehps_plant_model::{Model, Plant, PlantParams, PlantState, SensorModel, DEFAULT_STEP_S};
+use ehps_plant_model::{BelowVacuum, Model, Plant, PlantParams, PlantState, SensorModel, DEFAULT_STEP_S};
 use ehps_protocol::AlgorithmId;
 use serde::{Deserialize, Serialize};
 
@@ -75,6 +75,35 @@ pub struct Metrics {
     /// whole time to the next step or the end, s (0 without steps).
     #[serde(default)]
     pub settling_time_s: f64,
+    /// The lowest absolute chamber pressure (p1 or p2) at the end of any plant step of the run,
+    /// Pa; below 0 the run left physics, since the model has no cavitation
+    /// ([`ehps_plant_model::BelowVacuum`]). `None` where no plant was simulated (the figures of
+    /// a run over the bus, or recomputed from a trajectory) or in a file from before it was kept.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lowest_pressure_pa: Option<f64>,
+    /// The first time a plant step ended with a chamber pressure below 0 Pa absolute, s; `None`
+    /// where it never did (or no plant was simulated).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub below_vacuum_from_s: Option<f64>,
+    /// The last time a plant step ended with a chamber pressure below 0 Pa absolute, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub below_vacuum_until_s: Option<f64>,
+}
+
+impl Metrics {
+    /// Whether a chamber pressure of the run went below 0 Pa absolute (unknown counts as not).
+    pub fn went_below_vacuum(&self) -> bool {
+        self.below_vacuum().is_some()
+    }
+
+    /// From when and how low a chamber pressure of the run went below 0 Pa absolute.
+    pub fn below_vacuum(&self) -> Option<BelowVacuum> {
+        Some(BelowVacuum {
+            from_t_s: self.below_vacuum_from_s?,
+            until_t_s: self.below_vacuum_until_s?,
+            lowest_pa: self.lowest_pressure_pa?,
+        })
+    }
 }
 
 /// Accumulates the tracking figures step by step (the study's, and the demo's over the bus).
@@ -125,6 +154,9 @@ impl MetricsAccumulator {
             max_abs_error_settled_m: self.max_e_steady,
             overshoot_m: 0.0,
             settling_time_s: 0.0,
+            lowest_pressure_pa: None,
+            below_vacuum_from_s: None,
+            below_vacuum_until_s: None,
         }
     }
 }
@@ -294,6 +326,16 @@ impl<'a> PlantLeg<'a> {
         self.plant.state()
     }
 
+    /// The plant's lowest absolute chamber pressure so far, Pa ([`Plant::lowest_pressure_pa`]).
+    pub fn lowest_pressure_pa(&self) -> f64 {
+        self.plant.lowest_pressure_pa()
+    }
+
+    /// Whether, and from when, the plant's chamber pressure went below 0 Pa absolute.
+    pub fn below_vacuum(&self) -> Option<BelowVacuum> {
+        self.plant.below_vacuum()
+    }
+
     /// The load on the plant at `t_s`, N.
     pub fn load_n(&self, t_s: f64) -> f64 {
         self.scenario.load.at(t_s, self.f_ext_plant_n)
@@ -377,6 +419,11 @@ pub fn run_until(
     on_progress(1.0);
     let mut metrics = acc.finish();
     step_acc.finish_into(steps as f64 * dt, &mut metrics);
+    metrics.lowest_pressure_pa = Some(plant.lowest_pressure_pa());
+    if let Some(below) = plant.below_vacuum() {
+        metrics.below_vacuum_from_s = Some(below.from_t_s);
+        metrics.below_vacuum_until_s = Some(below.until_t_s);
+    }
     Ok(metrics)
 }
 

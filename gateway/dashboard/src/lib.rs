@@ -14,9 +14,13 @@
 //! What it does not do: send anything over Zenoh or to the bus (it is read-only, like the
 //! telemetry), record or replay, authenticate the page's readers (bind it to 127.0.0.1, the
 //! default, or put it behind a proxy that does), or fetch anything from outside (no CDN, no
-//! external fonts).
+//! external fonts). Its connections are bounded in number and closed when idle ([`guard`]), so
+//! an unauthenticated client cannot hold the memory or keep the program running.
 
+mod guard;
 pub mod model;
+
+pub use guard::ConnectionLimits;
 
 use std::convert::Infallible;
 use std::net::SocketAddr;
@@ -115,6 +119,13 @@ impl Shared {
 struct AppState {
     shared: Arc<Shared>,
     stopping: watch::Receiver<bool>,
+    keep_alive: Duration,
+}
+
+/// The event stream's keep-alive comment: every 5 s, or often enough that a stream without
+/// data still writes three times within the connections' idle timeout (which would close it).
+fn keep_alive_interval(limits: &ConnectionLimits) -> Duration {
+    Duration::from_secs(5).min(limits.write_idle_timeout / 3)
 }
 
 /// The dashboard: its HTTP listener, bound; [`Dashboard::serve`] runs it.
@@ -122,6 +133,7 @@ struct AppState {
 pub struct Dashboard {
     listener: tokio::net::TcpListener,
     addr: SocketAddr,
+    limits: ConnectionLimits,
 }
 
 impl Dashboard {
@@ -130,7 +142,12 @@ impl Dashboard {
         let bind = |source| DashboardError::Bind { addr, source };
         let listener = tokio::net::TcpListener::bind(addr).await.map_err(bind)?;
         let addr = listener.local_addr().map_err(bind)?;
-        Ok(Dashboard { listener, addr })
+        Ok(Dashboard { listener, addr, limits: ConnectionLimits::default() })
+    }
+
+    /// The same dashboard with other bounds on its connections (the defaults suit a lab).
+    pub fn with_limits(self, limits: ConnectionLimits) -> Self {
+        Self { limits, ..self }
     }
 
     /// The address bound (with the port the system chose for port 0).
@@ -199,10 +216,11 @@ impl Dashboard {
             .route("/style.css", get(|| async { ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], STYLE_CSS) }))
             .route("/events", get(events))
             .route("/api/state", get(state))
-            .with_state(AppState { shared, stopping });
+            .with_state(AppState { shared, stopping, keep_alive: keep_alive_interval(&self.limits) });
         tracing::info!("dashboard on {}", self.url());
         let mut stopped = stop_tx.subscribe();
-        let server = axum::serve(self.listener, app).with_graceful_shutdown(async move {
+        let listener = guard::GuardedListener::new(self.listener, self.limits);
+        let server = axum::serve(listener, app).with_graceful_shutdown(async move {
             stop.await;
             let _ = stop_tx.send(true);
         });
@@ -244,7 +262,7 @@ async fn events(State(app): State<AppState>) -> Sse<impl Stream<Item = Result<Ev
     };
     let stream =
         stream::iter(snapshot).chain(live).take_until(Box::pin(stopped)).map(|text| Ok(Event::default().data(&*text)));
-    Sse::new(stream).keep_alive(KeepAlive::new().interval(Duration::from_secs(5)))
+    Sse::new(stream).keep_alive(KeepAlive::new().interval(app.keep_alive))
 }
 
 /// `/api/state`: the snapshot as one JSON array (the rig list, then one update per rig).

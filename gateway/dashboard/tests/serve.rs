@@ -134,3 +134,98 @@ async fn a_half_sent_request_does_not_hold_the_stop() {
     viewer.close().await.unwrap();
     publisher.close().await.unwrap();
 }
+
+/// Reads until the server closes the connection (`Ok(0)` or a reset), or `limit` passes.
+/// Returns whether it closed, and what came.
+fn read_until_closed(s: &mut std::net::TcpStream, limit: Duration) -> (bool, String) {
+    let end = std::time::Instant::now() + limit;
+    let mut out = Vec::new();
+    let mut buf = [0u8; 4096];
+    let closed = loop {
+        // over the whole call: an event stream's keep-alive comments end every single read
+        let left = end.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            break false;
+        }
+        s.set_read_timeout(Some(left)).unwrap();
+        match s.read(&mut buf) {
+            Ok(0) => break true,
+            Ok(n) => out.extend_from_slice(&buf[..n]),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => break false,
+            Err(_) => break true,
+        }
+    };
+    (closed, String::from_utf8_lossy(&out).into_owned())
+}
+
+/// Defect: a request head that never ends held its connection, and its buffer, for as long as
+/// the client liked (1000 such took the dashboard to 424 MB). Now a connection the server has
+/// written nothing to for the idle timeout is closed; a request is still answered, and an event
+/// stream without data stays open past the timeout on its keep-alive comments.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_connection_the_server_never_answers_is_closed_when_idle() {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
+    let idle = Duration::from_millis(600);
+    let dashboard =
+        dashboard.with_limits(ehps_dashboard::ConnectionLimits { write_idle_timeout: idle, ..Default::default() });
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    let checks = tokio::task::spawn_blocking(move || {
+        // the deadline starts at the accept, after this
+        let started = std::time::Instant::now();
+        let mut half = std::net::TcpStream::connect(addr).unwrap();
+        half.write_all(b"GET /ap").unwrap();
+        let (closed, text) = read_until_closed(&mut half, Duration::from_secs(10));
+        assert!(closed && text.is_empty(), "the half-sent request's connection stayed open: {text:?}");
+        assert!(started.elapsed() >= idle, "closed before the idle timeout: {:?}", started.elapsed());
+        assert!(get(addr, "/", 1 << 20).starts_with("HTTP/1.1 200"), "a whole request is answered");
+        let mut events = std::net::TcpStream::connect(addr).unwrap();
+        write!(events, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+        let (closed, text) = read_until_closed(&mut events, idle * 3);
+        assert!(!closed && text.starts_with("HTTP/1.1 200"), "the event stream was closed: {text:?}");
+    });
+    checks.await.unwrap();
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}
+
+/// At most `max_connections` are accepted at once: a third client of two slots, both held by
+/// requests that never end, is not answered until one of them goes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn connections_beyond_the_limit_wait_for_a_slot() {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
+    let limits = ehps_dashboard::ConnectionLimits { max_connections: 2, write_idle_timeout: Duration::from_secs(60) };
+    let dashboard = dashboard.with_limits(limits);
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    let checks = tokio::task::spawn_blocking(move || {
+        let held: Vec<std::net::TcpStream> = (0..2)
+            .map(|_| {
+                let mut s = std::net::TcpStream::connect(addr).unwrap();
+                s.write_all(b"GET /ap").unwrap();
+                s
+            })
+            .collect();
+        std::thread::sleep(Duration::from_millis(200));
+        let mut third = std::net::TcpStream::connect(addr).unwrap();
+        write!(third, "GET /api/state HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n").unwrap();
+        let (closed, text) = read_until_closed(&mut third, Duration::from_millis(500));
+        assert!(!closed && text.is_empty(), "answered beyond the limit: {text:?}");
+        drop(held);
+        let (closed, text) = read_until_closed(&mut third, Duration::from_secs(10));
+        assert!(closed && text.starts_with("HTTP/1.1 200"), "not answered once a slot was free: {text:?}");
+    });
+    checks.await.unwrap();
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}

@@ -83,18 +83,81 @@ pub struct Plant {
     model: Model,
     state: PlantState,
     t_s: f64,
+    lowest_pressure_pa: f64,
+    // the first and the last time a step ended below 0 Pa absolute
+    below_vacuum_s: Option<(f64, f64)>,
+}
+
+/// A run whose chamber pressure went below 0 Pa absolute ([`Plant::below_vacuum`]).
+///
+/// Why it is reported: the model of the specification has no cavitation, so nothing stops a
+/// chamber that the pump drains faster than its check valve refills it from going below vacuum,
+/// and the run goes on as if oil could pull. Past that point the figures are not physical. It
+/// happens with a command far beyond what the chambers can follow, or with parameters in the
+/// wrong unit (D in cm³/rad instead of m³/rad gave −3·10¹³ Pa).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BelowVacuum {
+    /// The first time a step ended with p1 or p2 below 0 Pa, s.
+    pub from_t_s: f64,
+    /// The last time so far a step ended with p1 or p2 below 0 Pa, s (the pressures may have
+    /// been above it in between).
+    pub until_t_s: f64,
+    /// The lowest absolute chamber pressure of the run, Pa (negative).
+    pub lowest_pa: f64,
+}
+
+impl std::fmt::Display for BelowVacuum {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "a chamber pressure went below 0 Pa absolute from t = {:.4} s to t = {:.4} s (lowest {:.4e} Pa); the model has no \
+             cavitation, so from there the run is not physical. Causes: a load or command the chambers cannot \
+             follow (a load from t = 0 before the pressure has built, a reversal at full speed), or parameters \
+             in the wrong unit (D in m³/rad, the volumes in m³)",
+            self.from_t_s, self.until_t_s, self.lowest_pa
+        )
+    }
 }
 
 impl Plant {
     /// A plant at the model's initial state and t = 0.
     pub fn new(model: Model) -> Self {
         let state = model.initial_state();
-        Self { model, state, t_s: 0.0 }
+        Self::with_state(model, state)
     }
 
     /// A plant starting from a given state.
     pub fn with_state(model: Model, state: PlantState) -> Self {
-        Self { model, state, t_s: 0.0 }
+        let mut plant = Self { model, state, t_s: 0.0, lowest_pressure_pa: f64::INFINITY, below_vacuum_s: None };
+        plant.note_pressures();
+        plant
+    }
+
+    /// The lowest absolute chamber pressure (p1 or p2) of the initial state and every step's end
+    /// so far, Pa.
+    pub fn lowest_pressure_pa(&self) -> f64 {
+        self.lowest_pressure_pa
+    }
+
+    /// Whether, and from when, a chamber pressure went below 0 Pa absolute (see [`BelowVacuum`]).
+    pub fn below_vacuum(&self) -> Option<BelowVacuum> {
+        self.below_vacuum_s.map(|(from_t_s, until_t_s)| BelowVacuum {
+            from_t_s,
+            until_t_s,
+            lowest_pa: self.lowest_pressure_pa,
+        })
+    }
+
+    // Two `min`s a step off the integration's dependency chains; NaN leaves the record as it was
+    // (a diverged state is reported as such, not as a pressure).
+    #[inline(always)]
+    fn note_pressures(&mut self) {
+        let low = self.state.p1_pa.min(self.state.p2_pa);
+        self.lowest_pressure_pa = self.lowest_pressure_pa.min(low);
+        if low < 0.0 {
+            let (from, _) = self.below_vacuum_s.unwrap_or((self.t_s, self.t_s));
+            self.below_vacuum_s = Some((from, self.t_s));
+        }
     }
 
     /// Back to the model's initial state, the time running on, if the integration has diverged
@@ -138,6 +201,7 @@ impl Plant {
         let y = hold_at_end_stops(y, model.params.l_m);
         self.state = PlantState { x_m: y[0], v_m_s: y[1], p1_pa: y[2], p2_pa: y[3] };
         self.t_s += h_s;
+        self.note_pressures();
         self.state
     }
 }
@@ -154,6 +218,38 @@ mod tests {
         for bad in [0.5, 1e-300, 0.0, -1000.0, 3000.0, 20_000.0, f64::NAN, f64::INFINITY] {
             assert!(steps_per_period(bad).is_err(), "{bad}");
         }
+    }
+
+    /// Full command one way, then the other while the piston still moves (+10 V for 0.5 s, then
+    /// −10 V): the pump drains the chamber the piston's inertia is still expanding, faster than
+    /// its check valve refills it, and the pressure (absolute) goes below 0 Pa (−86 kPa), which
+    /// the model does not stop (it has no cavitation). A ±1 V sine stays above it.
+    #[test]
+    fn a_chamber_drained_below_vacuum_is_reported_with_when_and_how_low() {
+        let model = Model::new(PlantParams::default()).unwrap();
+        let mut gentle = Plant::new(model.clone());
+        for k in 0..40_000 {
+            gentle.step((k as f64 * 1e-3).sin(), 0.0, DEFAULT_STEP_S);
+        }
+        assert!(
+            gentle.below_vacuum().is_none() && gentle.lowest_pressure_pa() > 0.0,
+            "{}",
+            gentle.lowest_pressure_pa()
+        );
+        let mut hard = Plant::new(model);
+        let (mut first, mut last) = (None, None);
+        for k in 0..40_000 {
+            let s = hard.step(if k < 5_000 { 10.0 } else { -10.0 }, 0.0, DEFAULT_STEP_S);
+            if s.p1_pa.min(s.p2_pa) < 0.0 {
+                first = first.or(Some(hard.time_s()));
+                last = Some(hard.time_s());
+            }
+        }
+        let report = hard.below_vacuum().expect("below vacuum");
+        assert_eq!((Some(report.from_t_s), Some(report.until_t_s)), (first, last));
+        assert!(report.until_t_s > report.from_t_s && report.until_t_s < 3.9, "a transient: {report:?}");
+        assert!(report.lowest_pa < 0.0 && report.lowest_pa == hard.lowest_pressure_pa(), "{report:?}");
+        assert!(report.to_string().contains("no cavitation"), "{report}");
     }
 
     /// The plant's array RK4 is the generic [`rk4_step`] of [`Model::derivative`] (with the same

@@ -27,7 +27,7 @@ mod sensor;
 mod stiffness;
 
 pub use error::PlantError;
-pub use integrator::{rk4_step, saturate, steps_per_period, Plant, DEFAULT_STEP_S, MIN_RATE_HZ};
+pub use integrator::{rk4_step, saturate, steps_per_period, BelowVacuum, Plant, DEFAULT_STEP_S, MIN_RATE_HZ};
 pub use model::{ChamberTerms, Model, PlantState};
 pub use params::PlantParams;
 pub use sensor::{SensorConfig, SensorModel};

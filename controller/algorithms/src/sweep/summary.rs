@@ -58,6 +58,10 @@ pub const TRACKING_METRICS: [SummaryMetric; 4] = [
     SummaryMetric { name: "rms_u_v", label: "RMS u [V]", scale: 1.0, get: |m| m.rms_u_v },
 ];
 
+/// What the summary says of a run whose chamber pressure went below 0 Pa absolute.
+pub const BELOW_VACUUM_NOTE: &str = "the model has no cavitation, so from then on the run is not physical \
+     (`lowest_pressure_pa`, `below_vacuum_from_s` and `below_vacuum_until_s` in runs.csv say how low and when)";
+
 /// The figures summarised besides for step cases.
 pub const STEP_METRICS: [SummaryMetric; 2] = [
     SummaryMetric { name: "overshoot_m", label: "overshoot [mm]", scale: 1e3, get: |m| m.overshoot_m },
@@ -107,6 +111,10 @@ pub struct GroupSummary {
     pub runs: u64,
     /// Failed runs.
     pub failed: u64,
+    /// Completed runs whose chamber pressure went below 0 Pa absolute, where the model (it has
+    /// no cavitation) left physics ([`Metrics::went_below_vacuum`]).
+    #[serde(default)]
+    pub below_vacuum: u64,
     /// Statistics by figure name ([`TRACKING_METRICS`], and [`STEP_METRICS`] for step cases),
     /// over the runs that completed.
     pub stats: BTreeMap<String, Stat>,
@@ -170,6 +178,9 @@ pub struct Summary {
     pub runs: u64,
     /// Failed runs.
     pub failed: u64,
+    /// Completed runs whose chamber pressure went below 0 Pa absolute.
+    #[serde(default)]
+    pub below_vacuum: u64,
     /// Named cases and Monte Carlo, each with each algorithm, in the sweep's order.
     pub groups: Vec<GroupSummary>,
     /// Every failed run.
@@ -192,7 +203,7 @@ impl Summary {
             }
             groups.entry(key).or_default().push(r);
         }
-        let groups = order
+        let groups: Vec<GroupSummary> = order
             .into_iter()
             .filter_map(|key| {
                 let rows = groups.remove(&key)?;
@@ -212,6 +223,7 @@ impl Summary {
                     algorithm: key.1,
                     runs: rows.len() as u64,
                     failed: (rows.len() - done.len()) as u64,
+                    below_vacuum: done.iter().filter(|m| m.went_below_vacuum()).count() as u64,
                     stats,
                 })
             })
@@ -226,7 +238,8 @@ impl Summary {
                 error: r.error.clone().unwrap_or_else(|| "no figures".into()),
             })
             .collect();
-        Summary { runs: rows.len() as u64, failed: failures.len() as u64, groups, failures, timing }
+        let below_vacuum = groups.iter().map(|g| g.below_vacuum).sum();
+        Summary { runs: rows.len() as u64, failed: failures.len() as u64, below_vacuum, groups, failures, timing }
     }
 
     fn group(&self, case: &str, algorithm: &str) -> Option<&GroupSummary> {
@@ -269,9 +282,14 @@ impl Summary {
         let cell = |g: Option<&GroupSummary>, a: &SummaryMetric, b: &SummaryMetric, digits: [usize; 2]| match g {
             Some(g) if g.failed > 0 => "failed".to_string(),
             Some(g) => match (g.stats.get(a.name), g.stats.get(b.name)) {
-                (Some(x), Some(y)) => {
-                    format!("{:.p$} / {:.q$}", x.worst * a.scale, y.worst * b.scale, p = digits[0], q = digits[1])
-                }
+                (Some(x), Some(y)) => format!(
+                    "{:.p$} / {:.q$}{}",
+                    x.worst * a.scale,
+                    y.worst * b.scale,
+                    if g.below_vacuum > 0 { " †" } else { "" },
+                    p = digits[0],
+                    q = digits[1]
+                ),
                 _ => "—".into(),
             },
             None => "—".into(),
@@ -301,18 +319,26 @@ impl Summary {
                     md.push('\n');
                 }
             }
+            if self.groups.iter().any(|g| g.case != MONTE_CARLO && g.below_vacuum > 0) {
+                md.push_str(&format!(
+                    "\n† a chamber pressure went below 0 Pa absolute in this run; {BELOW_VACUUM_NOTE}.\n"
+                ));
+            }
         }
         if self.groups.iter().any(|g| g.case == MONTE_CARLO) {
-            md.push_str("\n## Monte Carlo\n\nmedian / 95th percentile / worst over the draws.\n\n");
-            md.push_str("| algorithm | runs | failed |");
+            md.push_str(&format!(
+                "\n## Monte Carlo\n\nmedian / 95th percentile / worst over the draws; below 0 Pa: the runs in which a \
+                 chamber pressure went below 0 Pa absolute; {BELOW_VACUUM_NOTE}.\n\n"
+            ));
+            md.push_str("| algorithm | runs | failed | below 0 Pa |");
             for m in &TRACKING_METRICS {
                 // a bare `|` would end the cell
                 md.push_str(&format!(" {} |", m.label.replace('|', "\\|")));
             }
-            md.push_str("\n|---|---|---|---|---|---|---|\n");
+            md.push_str("\n|---|---|---|---|---|---|---|---|\n");
             for alg in &algorithms {
                 let Some(g) = self.group(MONTE_CARLO, alg) else { continue };
-                md.push_str(&format!("| {alg} | {} | {} |", g.runs, g.failed));
+                md.push_str(&format!("| {alg} | {} | {} | {} |", g.runs, g.failed, g.below_vacuum));
                 for m in &TRACKING_METRICS {
                     match g.stats.get(m.name) {
                         Some(s) => md.push_str(&format!(
@@ -388,6 +414,36 @@ mod tests {
         }
     }
 
+    /// A run below vacuum is counted in its group and the whole, marked in the named-case
+    /// table with the note, and counted in the Monte Carlo table; one never below it (or whose
+    /// pressure is unknown) is not.
+    #[test]
+    fn runs_below_vacuum_are_counted_and_marked() {
+        let with_low = |mut r: RunRow, low: Option<f64>| {
+            if let Some(m) = r.metrics.as_mut() {
+                m.lowest_pressure_pa = low;
+                m.below_vacuum_from_s = low.filter(|p| *p < 0.0).map(|_| 0.5);
+                m.below_vacuum_until_s = m.below_vacuum_from_s;
+            }
+            r
+        };
+        let rows = vec![
+            with_low(row(0, "load-2kN", "pid", Some(0.010)), Some(-2.8e5)),
+            with_low(row(1, "load-2kN", "bsmc", Some(0.020)), Some(6.0e4)),
+            with_low(row(2, MONTE_CARLO, "pid", Some(0.002)), Some(-1.0)),
+            with_low(row(3, MONTE_CARLO, "pid", Some(0.003)), None),
+            with_low(row(4, MONTE_CARLO, "pid", Some(0.004)), Some(1.0e5)),
+        ];
+        let timing = SweepTiming::of(vec![ShardTiming { shard: "1/1".into(), runs: 5, wall_time_s: 2.0, threads: 2 }]);
+        let s = Summary::new(&rows, timing);
+        let counts: Vec<u64> = s.groups.iter().map(|g| g.below_vacuum).collect();
+        assert_eq!((counts, s.below_vacuum), (vec![1, 0, 1], 2));
+        let md = s.to_markdown();
+        assert!(md.contains("| load-2kN | 10.000 / 5.000 † | 20.000 / 10.000 |"), "{md}");
+        assert!(md.contains(&format!("in this run; {BELOW_VACUUM_NOTE}")), "{md}");
+        assert!(md.contains("| pid | 3 | 0 | 1 | 3.000 / 3.900 / 4.000 |"), "{md}");
+    }
+
     #[test]
     fn groups_by_case_and_algorithm_and_lists_failures() {
         let rows = vec![
@@ -409,7 +465,8 @@ mod tests {
         assert_eq!(s.timing.runs_per_s, 2.5);
         let md = s.to_markdown();
         assert!(md.contains("| nominal | 10.000 / 5.000 | failed |"), "{md}");
-        assert!(md.contains("| pid | 3 | 0 | 3.000 / 3.900 / 4.000 |"), "{md}");
+        assert!(md.contains("| pid | 3 | 0 | 0 | 3.000 / 3.900 / 4.000 |"), "{md}");
+        assert!(s.below_vacuum == 0 && !md.contains('†'), "{md}");
         assert!(md.contains("- run 1 (nominal, bsmc): boom"), "{md}");
         assert_eq!(worst_runs(&rows), BTreeMap::from([("pid".to_string(), 3)]));
         // without Monte Carlo rows, among the cases; a failed run is nobody's worst

@@ -181,6 +181,9 @@ fn run_one(
         return Err(e).with_context(|| ehps_cli::cannot_write_at(&csv_path, t_s));
     }
     let metrics = run.map_err(usage)?;
+    if let Some(below) = metrics.below_vacuum() {
+        tracing::warn!(algorithm = algorithm.name(), "{below}");
+    }
     csv.flush().with_context(|| format!("cannot write {}", csv_path.display()))?;
     tracing::info!(algorithm = algorithm.name(), wall_time_s, "wrote {}", csv_path.display());
     Ok((MetricsJson { metrics, wall_time_s }, Series { name: algorithm.name(), points: points.points }))

@@ -41,7 +41,7 @@ pub fn runs_csv(rows: &[RunRow]) -> String {
     for (name, _) in METRIC_COLUMNS {
         let _ = write!(out, ",{name}");
     }
-    out.push_str(",wall_time_s,error\n");
+    out.push_str(",lowest_pressure_pa,below_vacuum_from_s,below_vacuum_until_s,wall_time_s,error\n");
     for r in rows {
         let draw = r.draw.map(|d| d.to_string()).unwrap_or_default();
         let _ = write!(out, "{},{},{},{draw},{},{}", r.index, cell(&r.case), r.kind.name(), r.algorithm, r.seed);
@@ -61,6 +61,16 @@ pub fn runs_csv(rows: &[RunRow]) -> String {
                 None => out.push(','),
             }
         }
+        // empty where unknown: a failed run, or never below vacuum
+        let optional = |v: Option<f64>| v.map(|v| v.to_string()).unwrap_or_default();
+        let m = r.metrics.as_ref();
+        let _ = write!(
+            out,
+            ",{},{},{}",
+            optional(m.and_then(|m| m.lowest_pressure_pa)),
+            optional(m.and_then(|m| m.below_vacuum_from_s)),
+            optional(m.and_then(|m| m.below_vacuum_until_s))
+        );
         let _ = writeln!(out, ",{},{}", r.wall_time_s, cell(r.error.as_deref().unwrap_or("")));
     }
     out

@@ -1,0 +1,174 @@
+//! Bounds on the dashboard's HTTP connections: how many are open at once, and how long one may go
+//! without the server writing to it.
+//!
+//! Why: the page is served to anyone who reaches the port, and axum's `serve` has neither bound.
+//! A probe held 1000 connections that sent a request head slowly (390 KiB each, never finished)
+//! and took the dashboard to 424 MB; each held its buffer for as long as the client liked. With
+//! at most [`ConnectionLimits::max_connections`] accepted at once (the rest wait in the kernel's
+//! backlog, costing the process nothing) and each closed once the server has written nothing to
+//! it for [`ConnectionLimits::write_idle_timeout`], the memory is bounded (hyper buffers at most
+//! about 400 KiB of a request head) and a slot held by a client that sends nothing useful frees
+//! itself.
+//!
+//! The idle rule is on the server's writes because they tell a live connection from a stuck one
+//! in every case the dashboard has: a request is answered at once; an event stream writes at
+//! least its keep-alive comment every 5 s; a half-sent request head gets no answer; an event
+//! stream nobody reads stops taking writes once the socket's buffer is full. A browser's idle
+//! keep-alive connection is closed too, which it expects (it opens another).
+//!
+//! What it does not do: authenticate, limit request rates or bound the memory of one answered
+//! connection (a page that reads slowly is the event channel's business: it skips to the newest).
+
+use std::future::Future;
+use std::io;
+use std::net::SocketAddr;
+use std::pin::Pin;
+use std::sync::Arc;
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio::net::{TcpListener, TcpStream};
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
+use tokio::time::{Instant, Sleep};
+
+/// The bounds (see the module's documentation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ConnectionLimits {
+    /// Connections accepted at once; further clients wait to be accepted until one closes.
+    pub max_connections: usize,
+    /// A connection to which the server has written nothing for this long is closed.
+    pub write_idle_timeout: Duration,
+}
+
+impl Default for ConnectionLimits {
+    /// 64 connections (a lab's screens, each page one event stream and a few short requests);
+    /// 30 s, six times the event stream's keep-alive interval.
+    fn default() -> Self {
+        Self { max_connections: 64, write_idle_timeout: Duration::from_secs(30) }
+    }
+}
+
+/// A TCP listener that accepts within [`ConnectionLimits`].
+#[derive(Debug)]
+pub(crate) struct GuardedListener {
+    inner: TcpListener,
+    permits: Arc<Semaphore>,
+    idle: Duration,
+}
+
+impl GuardedListener {
+    pub(crate) fn new(inner: TcpListener, limits: ConnectionLimits) -> Self {
+        Self {
+            inner,
+            permits: Arc::new(Semaphore::new(limits.max_connections.max(1))),
+            idle: limits.write_idle_timeout,
+        }
+    }
+}
+
+impl axum::serve::Listener for GuardedListener {
+    type Io = GuardedStream;
+    type Addr = SocketAddr;
+
+    async fn accept(&mut self) -> (GuardedStream, SocketAddr) {
+        if self.permits.available_permits() == 0 {
+            tracing::debug!("dashboard: every connection slot taken; the next client waits");
+        }
+        // the semaphore is never closed, so acquiring only waits
+        let permit = loop {
+            if let Ok(p) = self.permits.clone().acquire_owned().await {
+                break p;
+            }
+        };
+        // axum's own accept: it retries, and backs off on errors such as too many open files
+        let (stream, addr) = axum::serve::Listener::accept(&mut self.inner).await;
+        (GuardedStream::new(stream, permit, self.idle), addr)
+    }
+
+    fn local_addr(&self) -> io::Result<SocketAddr> {
+        self.inner.local_addr()
+    }
+}
+
+/// An accepted connection: its slot, given back when it drops, and its write deadline.
+#[derive(Debug)]
+pub(crate) struct GuardedStream {
+    inner: TcpStream,
+    _slot: OwnedSemaphorePermit,
+    idle: Duration,
+    deadline: Pin<Box<Sleep>>,
+}
+
+impl GuardedStream {
+    fn new(inner: TcpStream, slot: OwnedSemaphorePermit, idle: Duration) -> Self {
+        Self { inner, _slot: slot, idle, deadline: Box::pin(tokio::time::sleep(idle)) }
+    }
+
+    /// An error once the deadline has passed; otherwise registers the task to be woken at it, so
+    /// that a connection on which nothing happens is still closed.
+    fn check_deadline(&mut self, cx: &mut Context<'_>) -> io::Result<()> {
+        match self.deadline.as_mut().poll(cx) {
+            Poll::Ready(()) => Err(io::Error::new(
+                io::ErrorKind::TimedOut,
+                format!("nothing written to the connection for {:?}", self.idle),
+            )),
+            Poll::Pending => Ok(()),
+        }
+    }
+
+    fn wrote(&mut self, n: usize) {
+        if n > 0 {
+            let idle = self.idle;
+            self.deadline.as_mut().reset(Instant::now() + idle);
+        }
+    }
+}
+
+impl AsyncRead for GuardedStream {
+    fn poll_read(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &mut ReadBuf<'_>) -> Poll<io::Result<()>> {
+        let this = self.get_mut();
+        // checked before the read: a client that drips its request head byte by byte is
+        // always readable and would never reach a check after it
+        this.check_deadline(cx)?;
+        Pin::new(&mut this.inner).poll_read(cx, buf)
+    }
+}
+
+impl AsyncWrite for GuardedStream {
+    fn poll_write(self: Pin<&mut Self>, cx: &mut Context<'_>, buf: &[u8]) -> Poll<io::Result<usize>> {
+        let this = self.get_mut();
+        this.check_deadline(cx)?;
+        let result = Pin::new(&mut this.inner).poll_write(cx, buf);
+        if let Poll::Ready(Ok(n)) = result {
+            this.wrote(n);
+        }
+        result
+    }
+
+    fn poll_write_vectored(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Poll<io::Result<usize>> {
+        let this = self.get_mut();
+        this.check_deadline(cx)?;
+        let result = Pin::new(&mut this.inner).poll_write_vectored(cx, bufs);
+        if let Poll::Ready(Ok(n)) = result {
+            this.wrote(n);
+        }
+        result
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.inner.is_write_vectored()
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.get_mut().inner).poll_flush(cx)
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.get_mut().inner).poll_shutdown(cx)
+    }
+}
