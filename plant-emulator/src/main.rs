@@ -97,7 +97,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
         "stopped; commands received: {}",
         ehps_protocol::FrameClass::summary(&s.frames)
     );
-    warn_below_vacuum(node.plant());
+    warn_below_vacuum(node.plant(), s.diverged);
     Ok(())
 }
 
@@ -132,15 +132,22 @@ fn run_canopen_rig(
         "stopped; drive {:?}",
         node.drive().drive_state()
     );
-    warn_below_vacuum(node.plant());
+    warn_below_vacuum(node.plant(), s.diverged);
     Ok(())
 }
 
 /// A warning if the run's chamber pressure went below 0 Pa absolute (the model has no
-/// cavitation, so from there the run was not physical).
-fn warn_below_vacuum(plant: &Plant) {
-    if let Some(below) = plant.below_vacuum() {
-        tracing::warn!("{below}");
+/// cavitation, so from there the run was not physical); with the times the model `diverged`
+/// and was started again, whose last finite pressures count too.
+fn warn_below_vacuum(plant: &Plant, diverged: u64) {
+    match plant.below_vacuum() {
+        Some(below) if diverged > 0 => {
+            tracing::warn!(
+                "{below}; the model also diverged {diverged} time(s), and its pressures on the way count here"
+            )
+        }
+        Some(below) => tracing::warn!("{below}"),
+        None => {}
     }
 }
 
@@ -202,9 +209,11 @@ fn simulate(common: &CommonArgs, input: &Path, output: &Path, params_file: Optio
         return Err(e).with_context(|| ehps_cli::cannot_write_at(output, t_s));
     }
     out.flush().with_context(|| format!("cannot write {}", output.display()))?;
+    // before the divergence's error, if it went below vacuum on the way: the best clue to a
+    // parameter in the wrong unit
+    warn_below_vacuum(&plant, 0);
     // the rows up to the divergence are written: they show how it set in
     run.map_err(|e| usage(format!("{e}. {} holds the rows before it", output.display())))?;
-    warn_below_vacuum(&plant);
     let s = plant.state();
     tracing::info!(
         steps = commands.len(),

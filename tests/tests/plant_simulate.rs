@@ -48,7 +48,7 @@ fn a_reversal_at_full_speed_below_vacuum_is_warned_of() {
         .expect("a row below vacuum");
     let stderr = String::from_utf8_lossy(&o.stderr);
     let warning = stderr.lines().find(|l| l.contains("below 0 Pa absolute")).unwrap_or_else(|| panic!("{stderr}"));
-    assert!(warning.contains(&format!("from t = {:.4} s", first_below[0])), "{warning} vs {first_below:?}");
+    assert!(warning.contains(&format!("first at t = {:.4} s", first_below[0])), "{warning} vs {first_below:?}");
 }
 
 #[test]

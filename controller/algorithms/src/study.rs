@@ -75,10 +75,10 @@ pub struct Metrics {
     /// whole time to the next step or the end, s (0 without steps).
     #[serde(default)]
     pub settling_time_s: f64,
-    /// The lowest absolute chamber pressure (p1 or p2) at the end of any plant step of the run,
-    /// Pa; below 0 the run left physics, since the model has no cavitation
-    /// ([`ehps_plant_model::BelowVacuum`]). `None` where no plant was simulated (the figures of
-    /// a run over the bus, or recomputed from a trajectory) or in a file from before it was kept.
+    /// The lowest absolute chamber pressure (p1 or p2) of the run's initial state and the end of
+    /// every plant step, Pa; below 0 the run left physics, since the model has no cavitation
+    /// ([`ehps_plant_model::BelowVacuum`]). `None` for figures that are not [`run`]'s (a run over
+    /// the bus, figures recomputed from a trajectory) or from a file written before it was kept.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub lowest_pressure_pa: Option<f64>,
     /// The first time a plant step ended with a chamber pressure below 0 Pa absolute, s; `None`
@@ -91,9 +91,15 @@ pub struct Metrics {
 }
 
 impl Metrics {
-    /// Whether a chamber pressure of the run went below 0 Pa absolute (unknown counts as not).
+    /// Whether a chamber pressure of the run went below 0 Pa absolute (unknown counts as not:
+    /// see [`Self::pressure_known`]).
     pub fn went_below_vacuum(&self) -> bool {
-        self.below_vacuum().is_some()
+        self.below_vacuum_from_s.is_some()
+    }
+
+    /// Whether the run's lowest pressure was recorded (a file from an older build has none).
+    pub fn pressure_known(&self) -> bool {
+        self.lowest_pressure_pa.is_some()
     }
 
     /// From when and how low a chamber pressure of the run went below 0 Pa absolute.

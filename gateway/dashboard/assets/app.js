@@ -309,7 +309,13 @@ function connect() {
   };
   source.onerror = () => {
     ehps.connected = false;
-    $('connection').textContent = 'reconnecting…';
+    if (source.readyState === EventSource.CLOSED) {
+      // refused (every event stream slot taken, or the server gone): the browser does not retry
+      $('connection').textContent = 'refused; retrying in 5 s…';
+      setTimeout(connect, 5000);
+    } else {
+      $('connection').textContent = 'reconnecting…';
+    }
   };
   source.onmessage = (e) => {
     ehps.messages++;

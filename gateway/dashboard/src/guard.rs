@@ -1,5 +1,5 @@
-//! Bounds on the dashboard's HTTP connections: how many are open at once, and how long one may go
-//! without the server writing to it.
+//! Bounds on the dashboard's HTTP connections: how many are open at once, how many of them may be
+//! event streams, and how long one may go without the server writing to it.
 //!
 //! Why: the page is served to anyone who reaches the port, and axum's `serve` has neither bound.
 //! A probe held 1000 connections that sent a request head slowly (390 KiB each, never finished)
@@ -8,7 +8,10 @@
 //! backlog, costing the process nothing) and each closed once the server has written nothing to
 //! it for [`ConnectionLimits::write_idle_timeout`], the memory is bounded (hyper buffers at most
 //! about 400 KiB of a request head) and a slot held by a client that sends nothing useful frees
-//! itself.
+//! itself. An event stream is written to (its keep-alive comment at least), so one that nobody
+//! reads holds its slot until its socket's buffers fill, which can take hours without telemetry:
+//! at most [`ConnectionLimits::max_event_streams`] are served at once, so that such streams
+//! cannot take the slots of the page's own short requests (a stream beyond is answered 503).
 //!
 //! The idle rule is on the server's writes because they tell a live connection from a stuck one
 //! in every case the dashboard has: a request is answered at once; an event stream writes at
@@ -35,17 +38,38 @@ use tokio::time::{Instant, Sleep};
 /// The bounds (see the module's documentation).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ConnectionLimits {
-    /// Connections accepted at once; further clients wait to be accepted until one closes.
+    /// Connections accepted at once (1 to [`Semaphore::MAX_PERMITS`]); further clients wait to
+    /// be accepted until one closes.
     pub max_connections: usize,
-    /// A connection to which the server has written nothing for this long is closed.
+    /// Event streams (`/events`) served at once, 1 to `max_connections`; one more is answered
+    /// 503 (the page retries).
+    pub max_event_streams: usize,
+    /// A connection to which the server has written nothing for this long is closed (30 ms to a
+    /// day).
     pub write_idle_timeout: Duration,
 }
 
 impl Default for ConnectionLimits {
-    /// 64 connections (a lab's screens, each page one event stream and a few short requests);
-    /// 30 s, six times the event stream's keep-alive interval.
+    /// 64 connections, 56 of them event streams (a lab's screens, each page one stream and a few
+    /// short requests); 30 s, six times the event stream's keep-alive interval.
     fn default() -> Self {
-        Self { max_connections: 64, write_idle_timeout: Duration::from_secs(30) }
+        Self { max_connections: 64, max_event_streams: 56, write_idle_timeout: Duration::from_secs(30) }
+    }
+}
+
+impl ConnectionLimits {
+    /// Within the documented ranges: a count of 0 would serve nothing, one above the semaphore's
+    /// maximum panics, a zero timeout would close every connection at once (and make the
+    /// keep-alive interval zero), and one of years overflows the clock.
+    pub fn clamped(self) -> Self {
+        let max_connections = self.max_connections.clamp(1, Semaphore::MAX_PERMITS);
+        Self {
+            max_connections,
+            max_event_streams: self.max_event_streams.clamp(1, max_connections),
+            write_idle_timeout: self
+                .write_idle_timeout
+                .clamp(Duration::from_millis(30), Duration::from_secs(24 * 3600)),
+        }
     }
 }
 
@@ -58,12 +82,10 @@ pub(crate) struct GuardedListener {
 }
 
 impl GuardedListener {
+    /// `limits` as [`ConnectionLimits::clamped`] gives them.
     pub(crate) fn new(inner: TcpListener, limits: ConnectionLimits) -> Self {
-        Self {
-            inner,
-            permits: Arc::new(Semaphore::new(limits.max_connections.max(1))),
-            idle: limits.write_idle_timeout,
-        }
+        let limits = limits.clamped();
+        Self { inner, permits: Arc::new(Semaphore::new(limits.max_connections)), idle: limits.write_idle_timeout }
     }
 }
 
@@ -75,12 +97,7 @@ impl axum::serve::Listener for GuardedListener {
         if self.permits.available_permits() == 0 {
             tracing::debug!("dashboard: every connection slot taken; the next client waits");
         }
-        // the semaphore is never closed, so acquiring only waits
-        let permit = loop {
-            if let Ok(p) = self.permits.clone().acquire_owned().await {
-                break p;
-            }
-        };
+        let permit = self.permits.clone().acquire_owned().await.expect("the listener never closes its semaphore");
         // axum's own accept: it retries, and backs off on errors such as too many open files
         let (stream, addr) = axum::serve::Listener::accept(&mut self.inner).await;
         (GuardedStream::new(stream, permit, self.idle), addr)

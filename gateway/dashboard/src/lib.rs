@@ -14,8 +14,9 @@
 //! What it does not do: send anything over Zenoh or to the bus (it is read-only, like the
 //! telemetry), record or replay, authenticate the page's readers (bind it to 127.0.0.1, the
 //! default, or put it behind a proxy that does), or fetch anything from outside (no CDN, no
-//! external fonts). Its connections are bounded in number and closed when idle ([`guard`]), so
-//! an unauthenticated client cannot hold the memory or keep the program running.
+//! external fonts). Its connections are bounded in number and closed when idle
+//! ([`ConnectionLimits`]), so an unauthenticated client cannot hold the memory or keep the
+//! program running.
 
 mod guard;
 pub mod model;
@@ -120,6 +121,7 @@ struct AppState {
     shared: Arc<Shared>,
     stopping: watch::Receiver<bool>,
     keep_alive: Duration,
+    event_slots: Arc<tokio::sync::Semaphore>,
 }
 
 /// The event stream's keep-alive comment: every 5 s, or often enough that a stream without
@@ -145,9 +147,10 @@ impl Dashboard {
         Ok(Dashboard { listener, addr, limits: ConnectionLimits::default() })
     }
 
-    /// The same dashboard with other bounds on its connections (the defaults suit a lab).
+    /// The same dashboard with other bounds on its connections (the defaults suit a lab), taken
+    /// into their ranges ([`ConnectionLimits::clamped`]).
     pub fn with_limits(self, limits: ConnectionLimits) -> Self {
-        Self { limits, ..self }
+        Self { limits: limits.clamped(), ..self }
     }
 
     /// The address bound (with the port the system chose for port 0).
@@ -216,7 +219,12 @@ impl Dashboard {
             .route("/style.css", get(|| async { ([(header::CONTENT_TYPE, "text/css; charset=utf-8")], STYLE_CSS) }))
             .route("/events", get(events))
             .route("/api/state", get(state))
-            .with_state(AppState { shared, stopping, keep_alive: keep_alive_interval(&self.limits) });
+            .with_state(AppState {
+                shared,
+                stopping,
+                keep_alive: keep_alive_interval(&self.limits),
+                event_slots: Arc::new(tokio::sync::Semaphore::new(self.limits.max_event_streams)),
+            });
         tracing::info!("dashboard on {}", self.url());
         let mut stopped = stop_tx.subscribe();
         let listener = guard::GuardedListener::new(self.listener, self.limits);
@@ -241,8 +249,21 @@ impl Dashboard {
     }
 }
 
-/// `/events`: the snapshot, then every message, until the dashboard stops.
-async fn events(State(app): State<AppState>) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
+/// `/events`: the snapshot, then every message, until the dashboard stops; 503 when
+/// [`ConnectionLimits::max_event_streams`] are open.
+async fn events(State(app): State<AppState>) -> axum::response::Response {
+    let Ok(slot) = app.event_slots.clone().try_acquire_owned() else {
+        let busy = "busy: every event stream slot is taken; ask again shortly";
+        return (axum::http::StatusCode::SERVICE_UNAVAILABLE, busy).into_response();
+    };
+    event_stream(app, slot).into_response()
+}
+
+/// The stream of `/events`, holding its slot until it ends.
+fn event_stream(
+    app: AppState,
+    slot: tokio::sync::OwnedSemaphorePermit,
+) -> Sse<impl Stream<Item = Result<Event, Infallible>>> {
     // subscribe before the snapshot, so that nothing falls between them
     let rx = app.shared.tx.subscribe();
     let snapshot: Vec<Arc<str>> =
@@ -260,8 +281,11 @@ async fn events(State(app): State<AppState>) -> Sse<impl Stream<Item = Result<Ev
     let stopped = async move {
         let _ = stopping.wait_for(|s| *s).await;
     };
-    let stream =
-        stream::iter(snapshot).chain(live).take_until(Box::pin(stopped)).map(|text| Ok(Event::default().data(&*text)));
+    let stream = stream::iter(snapshot).chain(live).take_until(Box::pin(stopped)).map(move |text| {
+        // the slot goes back when the stream is dropped: its end, or the page gone
+        let _held = &slot;
+        Ok(Event::default().data(&*text))
+    });
     Sse::new(stream).keep_alive(KeepAlive::new().interval(app.keep_alive))
 }
 

@@ -9,7 +9,7 @@
 //! since the last one, its latest value and time and the minimum and maximum over the samples in
 //! between; count gaps in each key's sequence numbers (the 8-byte attachment,
 //! [`ehps_telemetry::sequence_of`]) as losses; track rigs from the keys seen and the liveliness
-//! tokens `ehps/<rig>/alive/gateway`.
+//! tokens `ehps/<rig>/alive/gateway`, at most [`MAX_RIGS`] of them.
 //!
 //! What it does not do: any IO, timers or clocks: the caller passes `now_s` (any monotonic or
 //! Unix time in s, the same throughout) and sends the [`Message`]s where it wants.
@@ -331,11 +331,19 @@ pub fn split_key(key_expr: &str) -> Option<(&str, &str)> {
     (!rig.is_empty() && !suffix.is_empty()).then_some((rig, suffix))
 }
 
+/// Rigs a hub keeps by default. Why a bound: any publisher under `ehps/*/**` names a rig by its
+/// key, and each rig costs memory and a rig list sent to every page when it appears (a probe's
+/// 3000 made-up rigs took the dashboard to 144 MB, the traffic growing with the square of the
+/// count). A lab's rigs are tens.
+pub const MAX_RIGS: usize = 256;
+
 /// Every rig's state; see the module's documentation.
 #[derive(Debug)]
 pub struct Hub {
     rigs: BTreeMap<String, Rig>,
     period_s: f64,
+    max_rigs: usize,
+    refused_rigs: u64,
 }
 
 impl Default for Hub {
@@ -347,7 +355,18 @@ impl Default for Hub {
 impl Hub {
     /// A hub that sends at most one update per rig every `period_s` seconds.
     pub fn new(period_s: f64) -> Self {
-        Hub { rigs: BTreeMap::new(), period_s }
+        Hub { rigs: BTreeMap::new(), period_s, max_rigs: MAX_RIGS, refused_rigs: 0 }
+    }
+
+    /// The same hub keeping at most `max_rigs` rigs (at least one): the samples and tokens of a
+    /// rig beyond them are ignored and counted ([`Self::refused_rigs`]).
+    pub fn with_max_rigs(self, max_rigs: usize) -> Self {
+        Hub { max_rigs: max_rigs.max(1), ..self }
+    }
+
+    /// Samples and tokens ignored because they named a rig beyond the bound (a count).
+    pub fn refused_rigs(&self) -> u64 {
+        self.refused_rigs
     }
 
     /// The shortest time between two updates of a rig, s.
@@ -355,13 +374,25 @@ impl Hub {
         self.period_s
     }
 
-    fn rig_entry(&mut self, rig: &str, out: &mut Vec<Message>) -> &mut Rig {
+    /// The rig of that name, added (and the rig list sent) when new; `None` for a new rig
+    /// beyond the bound.
+    fn rig_entry(&mut self, rig: &str, out: &mut Vec<Message>) -> Option<&mut Rig> {
         if !self.rigs.contains_key(rig) {
+            if self.rigs.len() >= self.max_rigs {
+                if self.refused_rigs == 0 {
+                    // quoted: the name is whatever a publisher put in its key
+                    tracing::warn!(
+                        "dashboard: rig {rig:?} and any further new rig ignored: it keeps {} rigs",
+                        self.max_rigs
+                    );
+                }
+                self.refused_rigs += 1;
+                return None;
+            }
             self.rigs.insert(rig.to_string(), Rig::default());
             out.push(Message::Rigs { rigs: self.rigs() });
         }
-        // just inserted when absent
-        self.rigs.entry(rig.to_string()).or_default()
+        self.rigs.get_mut(rig)
     }
 
     /// A sample received under `key_expr` (`ehps/<rig>/<suffix>`) with its payload bytes and its
@@ -373,7 +404,7 @@ impl Hub {
         let Some((rig_name, suffix)) = split_key(key_expr) else { return out };
         let Some(key) = Key::from_suffix(suffix) else { return out };
         let period_s = self.period_s;
-        let rig = self.rig_entry(rig_name, &mut out);
+        let Some(rig) = self.rig_entry(rig_name, &mut out) else { return out };
         rig.loss[key.index()].on_sample(seq);
         rig.last_sample_s = Some(now_s);
         if key != Key::Raw {
@@ -397,7 +428,7 @@ impl Hub {
     pub fn on_liveliness(&mut self, key_expr: &str, alive: bool) -> Vec<Message> {
         let mut out = Vec::new();
         let Some((rig_name, "alive/gateway")) = split_key(key_expr) else { return out };
-        let rig = self.rig_entry(rig_name, &mut out);
+        let Some(rig) = self.rig_entry(rig_name, &mut out) else { return out };
         if rig.alive != alive {
             rig.alive = alive;
             out.clear();
@@ -453,6 +484,23 @@ mod tests {
                 Message::Rigs { .. } => None,
             })
             .collect()
+    }
+
+    /// Beyond the bound a new rig's samples and tokens are ignored and counted; the rigs kept
+    /// go on as before.
+    #[test]
+    fn rigs_beyond_the_bound_are_ignored_and_counted() {
+        let mut hub = Hub::new(0.0).with_max_rigs(2);
+        for rig in ["a", "b"] {
+            let out = hub.on_sample(&format!("ehps/{rig}/sensors"), sensors(0.1, 0.2).as_bytes(), Some(0), 1.0);
+            assert!(matches!(&out[0], Message::Rigs { .. }), "{out:?}");
+        }
+        assert!(hub.on_sample("ehps/c/sensors", sensors(0.1, 0.2).as_bytes(), Some(0), 1.0).is_empty());
+        assert!(hub.on_liveliness("ehps/d/alive/gateway", true).is_empty());
+        assert_eq!((hub.rigs().len(), hub.refused_rigs()), (2, 2));
+        let out = hub.on_sample("ehps/a/sensors", sensors(0.2, 0.3).as_bytes(), Some(1), 2.0);
+        assert!(updates(&out).len() == 1 && hub.on_liveliness("ehps/b/alive/gateway", true).len() == 1, "{out:?}");
+        assert_eq!(Hub::default().max_rigs, MAX_RIGS);
     }
 
     #[test]

@@ -182,6 +182,11 @@ async fn a_connection_the_server_never_answers_is_closed_when_idle() {
         assert!(closed && text.is_empty(), "the half-sent request's connection stayed open: {text:?}");
         assert!(started.elapsed() >= idle, "closed before the idle timeout: {:?}", started.elapsed());
         assert!(get(addr, "/", 1 << 20).starts_with("HTTP/1.1 200"), "a whole request is answered");
+        // answered, then idle on keep-alive: closed once the timeout has passed since the answer
+        let mut kept = std::net::TcpStream::connect(addr).unwrap();
+        write!(kept, "GET /api/state HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+        let (closed, text) = read_until_closed(&mut kept, Duration::from_secs(10));
+        assert!(closed && text.starts_with("HTTP/1.1 200"), "the idle keep-alive connection: {text:?}");
         let mut events = std::net::TcpStream::connect(addr).unwrap();
         write!(events, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
         let (closed, text) = read_until_closed(&mut events, idle * 3);
@@ -199,7 +204,11 @@ async fn a_connection_the_server_never_answers_is_closed_when_idle() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn connections_beyond_the_limit_wait_for_a_slot() {
     let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
-    let limits = ehps_dashboard::ConnectionLimits { max_connections: 2, write_idle_timeout: Duration::from_secs(60) };
+    let limits = ehps_dashboard::ConnectionLimits {
+        max_connections: 2,
+        write_idle_timeout: Duration::from_secs(60),
+        ..Default::default()
+    };
     let dashboard = dashboard.with_limits(limits);
     let addr = dashboard.local_addr();
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -222,6 +231,73 @@ async fn connections_beyond_the_limit_wait_for_a_slot() {
         drop(held);
         let (closed, text) = read_until_closed(&mut third, Duration::from_secs(10));
         assert!(closed && text.starts_with("HTTP/1.1 200"), "not answered once a slot was free: {text:?}");
+    });
+    checks.await.unwrap();
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}
+
+/// A slot held by a request that never ends comes back when the idle timeout closes it: with one
+/// slot, a whole request behind it is answered after the timeout.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slot_held_by_an_idle_connection_comes_back_at_the_timeout() {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
+    let idle = Duration::from_millis(400);
+    let limits =
+        ehps_dashboard::ConnectionLimits { max_connections: 1, write_idle_timeout: idle, ..Default::default() };
+    let dashboard = dashboard.with_limits(limits);
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    let checks = tokio::task::spawn_blocking(move || {
+        let started = std::time::Instant::now();
+        let mut half = std::net::TcpStream::connect(addr).unwrap();
+        half.write_all(b"GET /ap").unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        let answer = get(addr, "/api/state", 1 << 20);
+        assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
+        assert!(started.elapsed() >= idle, "answered before the held slot's timeout: {:?}", started.elapsed());
+        drop(half);
+    });
+    checks.await.unwrap();
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}
+
+/// At most `max_event_streams` event streams: one more is answered 503 while the page's other
+/// requests are still served, and a stream's slot comes back when its page goes.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn event_streams_beyond_their_limit_are_answered_busy() {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
+    let limits = ehps_dashboard::ConnectionLimits { max_event_streams: 1, ..Default::default() };
+    let dashboard = dashboard.with_limits(limits);
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    let checks = tokio::task::spawn_blocking(move || {
+        let open_stream = || {
+            let mut s = std::net::TcpStream::connect(addr).unwrap();
+            write!(s, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
+            let (_, text) = read_until_closed(&mut s, Duration::from_millis(500));
+            (s, text)
+        };
+        let (first, text) = open_stream();
+        assert!(text.starts_with("HTTP/1.1 200"), "{text:?}");
+        let (_, text) = open_stream();
+        assert!(text.starts_with("HTTP/1.1 503") && text.contains("busy"), "{text:?}");
+        assert!(get(addr, "/api/state", 1 << 20).starts_with("HTTP/1.1 200"));
+        drop(first);
+        std::thread::sleep(Duration::from_millis(300));
+        let (_, text) = open_stream();
+        assert!(text.starts_with("HTTP/1.1 200"), "the slot did not come back: {text:?}");
     });
     checks.await.unwrap();
     stop_tx.send(()).unwrap();

@@ -93,8 +93,10 @@ pub struct Plant {
 /// Why it is reported: the model of the specification has no cavitation, so nothing stops a
 /// chamber that the pump drains faster than its check valve refills it from going below vacuum,
 /// and the run goes on as if oil could pull. Past that point the figures are not physical. It
-/// happens with a command far beyond what the chambers can follow, or with parameters in the
-/// wrong unit (D in cm³/rad instead of m³/rad gave −3·10¹³ Pa).
+/// happens with a load or a command the chambers cannot follow, or with parameters in the wrong
+/// unit (D in cm³/rad instead of m³/rad went below from the first step, to −1.5·10¹⁴ Pa).
+/// Only finite pressures count: the last values of an integration that diverges are its own
+/// report ([`crate::PlantError::Diverged`]), not a pressure.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BelowVacuum {
     /// The first time a step ended with p1 or p2 below 0 Pa, s.
@@ -110,7 +112,7 @@ impl std::fmt::Display for BelowVacuum {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "a chamber pressure went below 0 Pa absolute from t = {:.4} s to t = {:.4} s (lowest {:.4e} Pa); the model has no \
+            "a chamber pressure went below 0 Pa absolute, first at t = {:.4} s, last at t = {:.4} s (lowest {:.4e} Pa); the model has no \
              cavitation, so from there the run is not physical. Causes: a load or command the chambers cannot \
              follow (a load from t = 0 before the pressure has built, a reversal at full speed), or parameters \
              in the wrong unit (D in m³/rad, the volumes in m³)",
@@ -134,7 +136,7 @@ impl Plant {
     }
 
     /// The lowest absolute chamber pressure (p1 or p2) of the initial state and every step's end
-    /// so far, Pa.
+    /// so far, Pa (finite values only).
     pub fn lowest_pressure_pa(&self) -> f64 {
         self.lowest_pressure_pa
     }
@@ -148,13 +150,16 @@ impl Plant {
         })
     }
 
-    // Two `min`s a step off the integration's dependency chains; NaN leaves the record as it was
-    // (a diverged state is reported as such, not as a pressure).
+    // Off the integration's dependency chains, one predictable branch a step. A value that is not
+    // finite leaves the record as it was: a diverged state is reported as such, not as a
+    // pressure (`min` skips a NaN, but −∞ would be the lowest).
     #[inline(always)]
     fn note_pressures(&mut self) {
         let low = self.state.p1_pa.min(self.state.p2_pa);
-        self.lowest_pressure_pa = self.lowest_pressure_pa.min(low);
-        if low < 0.0 {
+        if low < self.lowest_pressure_pa && low.is_finite() {
+            self.lowest_pressure_pa = low;
+        }
+        if low < 0.0 && low.is_finite() {
             let (from, _) = self.below_vacuum_s.unwrap_or((self.t_s, self.t_s));
             self.below_vacuum_s = Some((from, self.t_s));
         }

@@ -62,6 +62,15 @@ pub const TRACKING_METRICS: [SummaryMetric; 4] = [
 pub const BELOW_VACUUM_NOTE: &str = "the model has no cavitation, so from then on the run is not physical \
      (`lowest_pressure_pa`, `below_vacuum_from_s` and `below_vacuum_until_s` in runs.csv say how low and when)";
 
+/// " (+N unknown)" for runs whose pressure is not recorded, or nothing.
+fn unknown_note(unknown: u64) -> String {
+    if unknown == 0 {
+        String::new()
+    } else {
+        format!(" (+{unknown} unknown: rows of an older build)")
+    }
+}
+
 /// The figures summarised besides for step cases.
 pub const STEP_METRICS: [SummaryMetric; 2] = [
     SummaryMetric { name: "overshoot_m", label: "overshoot [mm]", scale: 1e3, get: |m| m.overshoot_m },
@@ -115,6 +124,10 @@ pub struct GroupSummary {
     /// no cavitation) left physics ([`Metrics::went_below_vacuum`]).
     #[serde(default)]
     pub below_vacuum: u64,
+    /// Completed runs whose lowest pressure is not recorded (rows of an older build, merged):
+    /// they may have gone below too.
+    #[serde(default)]
+    pub pressure_unknown: u64,
     /// Statistics by figure name ([`TRACKING_METRICS`], and [`STEP_METRICS`] for step cases),
     /// over the runs that completed.
     pub stats: BTreeMap<String, Stat>,
@@ -181,6 +194,9 @@ pub struct Summary {
     /// Completed runs whose chamber pressure went below 0 Pa absolute.
     #[serde(default)]
     pub below_vacuum: u64,
+    /// Completed runs whose lowest pressure is not recorded.
+    #[serde(default)]
+    pub pressure_unknown: u64,
     /// Named cases and Monte Carlo, each with each algorithm, in the sweep's order.
     pub groups: Vec<GroupSummary>,
     /// Every failed run.
@@ -224,6 +240,7 @@ impl Summary {
                     runs: rows.len() as u64,
                     failed: (rows.len() - done.len()) as u64,
                     below_vacuum: done.iter().filter(|m| m.went_below_vacuum()).count() as u64,
+                    pressure_unknown: done.iter().filter(|m| !m.pressure_known()).count() as u64,
                     stats,
                 })
             })
@@ -239,7 +256,16 @@ impl Summary {
             })
             .collect();
         let below_vacuum = groups.iter().map(|g| g.below_vacuum).sum();
-        Summary { runs: rows.len() as u64, failed: failures.len() as u64, below_vacuum, groups, failures, timing }
+        let pressure_unknown = groups.iter().map(|g| g.pressure_unknown).sum();
+        Summary {
+            runs: rows.len() as u64,
+            failed: failures.len() as u64,
+            below_vacuum,
+            pressure_unknown,
+            groups,
+            failures,
+            timing,
+        }
     }
 
     fn group(&self, case: &str, algorithm: &str) -> Option<&GroupSummary> {
@@ -262,9 +288,11 @@ impl Summary {
         let mut md = String::from("# Robustness sweep\n\n");
         let t = &self.timing;
         md.push_str(&format!(
-            "{} runs, {} failed; wall time {:.1} s on {} thread(s), {:.2} runs/s{}.\n",
+            "{} runs, {} failed, {} below 0 Pa{}; wall time {:.1} s on {} thread(s), {:.2} runs/s{}.\n",
             self.runs,
             self.failed,
+            self.below_vacuum,
+            unknown_note(self.pressure_unknown),
             t.wall_time_s,
             t.threads,
             t.runs_per_s,
@@ -338,7 +366,13 @@ impl Summary {
             md.push_str("\n|---|---|---|---|---|---|---|---|\n");
             for alg in &algorithms {
                 let Some(g) = self.group(MONTE_CARLO, alg) else { continue };
-                md.push_str(&format!("| {alg} | {} | {} | {} |", g.runs, g.failed, g.below_vacuum));
+                md.push_str(&format!(
+                    "| {alg} | {} | {} | {}{} |",
+                    g.runs,
+                    g.failed,
+                    g.below_vacuum,
+                    unknown_note(g.pressure_unknown)
+                ));
                 for m in &TRACKING_METRICS {
                     match g.stats.get(m.name) {
                         Some(s) => md.push_str(&format!(
@@ -408,7 +442,12 @@ mod tests {
             algorithm: algorithm.into(),
             seed: 1,
             params: BTreeMap::new(),
-            metrics: e.map(|e| Metrics { max_abs_error_m: e, max_abs_error_settled_m: e / 2.0, ..Metrics::default() }),
+            metrics: e.map(|e| Metrics {
+                max_abs_error_m: e,
+                max_abs_error_settled_m: e / 2.0,
+                lowest_pressure_pa: Some(1e5),
+                ..Metrics::default()
+            }),
             error: e.is_none().then(|| "boom".to_string()),
             wall_time_s: 0.1,
         }
@@ -438,10 +477,15 @@ mod tests {
         let s = Summary::new(&rows, timing);
         let counts: Vec<u64> = s.groups.iter().map(|g| g.below_vacuum).collect();
         assert_eq!((counts, s.below_vacuum), (vec![1, 0, 1], 2));
+        assert_eq!((s.groups[2].pressure_unknown, s.pressure_unknown), (1, 1), "row 3 has no pressure");
         let md = s.to_markdown();
+        assert!(md.contains("5 runs, 0 failed, 2 below 0 Pa (+1 unknown: rows of an older build);"), "{md}");
         assert!(md.contains("| load-2kN | 10.000 / 5.000 † | 20.000 / 10.000 |"), "{md}");
         assert!(md.contains(&format!("in this run; {BELOW_VACUUM_NOTE}")), "{md}");
-        assert!(md.contains("| pid | 3 | 0 | 1 | 3.000 / 3.900 / 4.000 |"), "{md}");
+        assert!(
+            md.contains("| pid | 3 | 0 | 1 (+1 unknown: rows of an older build) | 3.000 / 3.900 / 4.000 |"),
+            "{md}"
+        );
     }
 
     #[test]
