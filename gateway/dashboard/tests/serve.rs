@@ -158,22 +158,35 @@ fn read_until_closed(s: &mut std::net::TcpStream, limit: Duration) -> (bool, Str
     (closed, String::from_utf8_lossy(&out).into_owned())
 }
 
+/// Serves a dashboard with `limits` on 127.0.0.1, runs `checks` against its address on a
+/// blocking thread (plain `std::net` clients), then stops it and closes the sessions.
+async fn with_a_dashboard(
+    limits: ehps_dashboard::ConnectionLimits,
+    checks: impl FnOnce(std::net::SocketAddr) + Send + 'static,
+) {
+    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
+    let dashboard = dashboard.with_limits(limits);
+    let addr = dashboard.local_addr();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
+        let _ = stop_rx.await;
+    }));
+    tokio::task::spawn_blocking(move || checks(addr)).await.unwrap();
+    stop_tx.send(()).unwrap();
+    server.await.unwrap().unwrap();
+    viewer.close().await.unwrap();
+    publisher.close().await.unwrap();
+}
+
 /// Defect: a request head that never ends held its connection, and its buffer, for as long as
 /// the client liked (1000 such took the dashboard to 424 MB). Now a connection the server has
 /// written nothing to for the idle timeout is closed; a request is still answered, and an event
 /// stream without data stays open past the timeout on its keep-alive comments.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_connection_the_server_never_answers_is_closed_when_idle() {
-    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let idle = Duration::from_millis(600);
-    let dashboard =
-        dashboard.with_limits(ehps_dashboard::ConnectionLimits { write_idle_timeout: idle, ..Default::default() });
-    let addr = dashboard.local_addr();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
-        let _ = stop_rx.await;
-    }));
-    let checks = tokio::task::spawn_blocking(move || {
+    let limits = ehps_dashboard::ConnectionLimits { write_idle_timeout: idle, ..Default::default() };
+    with_a_dashboard(limits, move |addr| {
         // the deadline starts at the accept, after this
         let started = std::time::Instant::now();
         let mut half = std::net::TcpStream::connect(addr).unwrap();
@@ -191,31 +204,20 @@ async fn a_connection_the_server_never_answers_is_closed_when_idle() {
         write!(events, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
         let (closed, text) = read_until_closed(&mut events, idle * 3);
         assert!(!closed && text.starts_with("HTTP/1.1 200"), "the event stream was closed: {text:?}");
-    });
-    checks.await.unwrap();
-    stop_tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
-    viewer.close().await.unwrap();
-    publisher.close().await.unwrap();
+    })
+    .await;
 }
 
 /// At most `max_connections` are accepted at once: a third client of two slots, both held by
 /// requests that never end, is not answered until one of them goes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn connections_beyond_the_limit_wait_for_a_slot() {
-    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let limits = ehps_dashboard::ConnectionLimits {
         max_connections: 2,
         write_idle_timeout: Duration::from_secs(60),
         ..Default::default()
     };
-    let dashboard = dashboard.with_limits(limits);
-    let addr = dashboard.local_addr();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
-        let _ = stop_rx.await;
-    }));
-    let checks = tokio::task::spawn_blocking(move || {
+    with_a_dashboard(limits, move |addr| {
         let held: Vec<std::net::TcpStream> = (0..2)
             .map(|_| {
                 let mut s = std::net::TcpStream::connect(addr).unwrap();
@@ -231,29 +233,18 @@ async fn connections_beyond_the_limit_wait_for_a_slot() {
         drop(held);
         let (closed, text) = read_until_closed(&mut third, Duration::from_secs(10));
         assert!(closed && text.starts_with("HTTP/1.1 200"), "not answered once a slot was free: {text:?}");
-    });
-    checks.await.unwrap();
-    stop_tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
-    viewer.close().await.unwrap();
-    publisher.close().await.unwrap();
+    })
+    .await;
 }
 
 /// A slot held by a request that never ends comes back when the idle timeout closes it: with one
 /// slot, a whole request behind it is answered after the timeout.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_slot_held_by_an_idle_connection_comes_back_at_the_timeout() {
-    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let idle = Duration::from_millis(400);
     let limits =
         ehps_dashboard::ConnectionLimits { max_connections: 1, write_idle_timeout: idle, ..Default::default() };
-    let dashboard = dashboard.with_limits(limits);
-    let addr = dashboard.local_addr();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
-        let _ = stop_rx.await;
-    }));
-    let checks = tokio::task::spawn_blocking(move || {
+    with_a_dashboard(limits, move |addr| {
         let started = std::time::Instant::now();
         let mut half = std::net::TcpStream::connect(addr).unwrap();
         half.write_all(b"GET /ap").unwrap();
@@ -262,27 +253,16 @@ async fn a_slot_held_by_an_idle_connection_comes_back_at_the_timeout() {
         assert!(answer.starts_with("HTTP/1.1 200"), "{answer:?}");
         assert!(started.elapsed() >= idle, "answered before the held slot's timeout: {:?}", started.elapsed());
         drop(half);
-    });
-    checks.await.unwrap();
-    stop_tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
-    viewer.close().await.unwrap();
-    publisher.close().await.unwrap();
+    })
+    .await;
 }
 
 /// At most `max_event_streams` event streams: one more is answered 503 while the page's other
 /// requests are still served, and a stream's slot comes back when its page goes.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn event_streams_beyond_their_limit_are_answered_busy() {
-    let (publisher, viewer, dashboard) = sessions_and_a_dashboard().await;
     let limits = ehps_dashboard::ConnectionLimits { max_event_streams: 1, ..Default::default() };
-    let dashboard = dashboard.with_limits(limits);
-    let addr = dashboard.local_addr();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let server = tokio::spawn(dashboard.serve(viewer.clone(), async move {
-        let _ = stop_rx.await;
-    }));
-    let checks = tokio::task::spawn_blocking(move || {
+    with_a_dashboard(limits, move |addr| {
         let open_stream = || {
             let mut s = std::net::TcpStream::connect(addr).unwrap();
             write!(s, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
@@ -298,10 +278,6 @@ async fn event_streams_beyond_their_limit_are_answered_busy() {
         std::thread::sleep(Duration::from_millis(300));
         let (_, text) = open_stream();
         assert!(text.starts_with("HTTP/1.1 200"), "the slot did not come back: {text:?}");
-    });
-    checks.await.unwrap();
-    stop_tx.send(()).unwrap();
-    server.await.unwrap().unwrap();
-    viewer.close().await.unwrap();
-    publisher.close().await.unwrap();
+    })
+    .await;
 }
