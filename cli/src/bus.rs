@@ -68,31 +68,8 @@ impl BusArgs {
     /// is overwritten as before. Why: `--record config/plant-node.toml`, a completion slip, had
     /// emptied the file the run had just read its settings from.
     pub fn check_record_target(&self) -> anyhow::Result<()> {
-        use std::io::{BufRead, Read};
         let Some(path) = self.record.as_deref() else { return Ok(()) };
-        // not there, or a folder or unreadable: creating the recording names that trouble
-        let Ok(file) = std::fs::File::open(path) else { return Ok(()) };
-        if path.is_dir() {
-            return Ok(());
-        }
-        let mut reader = std::io::BufReader::new(file.take(64 * 1024));
-        let mut line = String::new();
-        loop {
-            line.clear();
-            match reader.read_line(&mut line) {
-                Ok(0) => return Ok(()), // empty, or blank lines only
-                Ok(_) if line.trim().is_empty() => continue,
-                Ok(_) if ehps_protocol::candump::parse_line(line.trim_end()).is_ok() => return Ok(()),
-                // text of another kind, or bytes that are not text
-                _ => break,
-            }
-        }
-        let first: String = line.trim_end().chars().take(60).collect();
-        Err(usage(format!(
-            "--record {}: the file exists and is not a candump log (it begins `{first}`): recording would \
-             overwrite it; pick another --record, or remove the file if it is not needed",
-            path.display()
-        )))
+        crate::check_replaceable("--record", path, "a candump log", begins_as_candump, "recording would overwrite it")
     }
 
     /// The same, passing on the extended frames with these 29-bit identifiers (the sensor map's
@@ -178,5 +155,15 @@ pub async fn shutdown_signal() {
     tokio::select! {
         () = ctrl_c => tracing::info!("SIGINT: stopping"),
         () = term => tracing::info!("SIGTERM: stopping"),
+    }
+}
+
+/// Whether a file's first bytes are a candump log's: its first line that is not blank parses as
+/// one (blank lines only count as a log, as an empty file does).
+fn begins_as_candump(head: &[u8]) -> bool {
+    let text = String::from_utf8_lossy(head);
+    match text.lines().find(|l| !l.trim().is_empty()) {
+        Some(line) => ehps_protocol::candump::parse_line(line.trim_end()).is_ok(),
+        None => true,
     }
 }

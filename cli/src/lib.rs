@@ -296,6 +296,48 @@ pub fn check_output_is_not_an_input(
     }
 }
 
+/// How much of an existing file [`check_replaceable`] reads to tell its format.
+pub const REPLACEABLE_HEAD_BYTES: u64 = 64 * 1024;
+
+/// Fails with a usage error when the output `path` (given as `option`) exists and is not a file
+/// of the command's own `format` ("a candump log", "an MCAP recording"), which writing it would
+/// destroy: `is_own` is asked about its first bytes (at most [`REPLACEABLE_HEAD_BYTES`]). A file
+/// of that format (an earlier run's output) or an empty one passes and is replaced, as is the
+/// command's purpose; so does a path that is missing, a folder or unreadable, which creating the
+/// output names. `consequence` says what would replace it ("recording would overwrite it").
+/// Why: `--record config/plant-node.toml` had emptied the settings the run had just read, and
+/// `gateway record --out README.md` renamed its recording over the README.
+pub fn check_replaceable(
+    option: &str,
+    path: &std::path::Path,
+    format: &str,
+    is_own: impl Fn(&[u8]) -> bool,
+    consequence: &str,
+) -> anyhow::Result<()> {
+    use std::io::Read;
+    let Ok(file) = std::fs::File::open(path) else { return Ok(()) };
+    if path.is_dir() {
+        return Ok(());
+    }
+    let mut head = Vec::new();
+    if file.take(REPLACEABLE_HEAD_BYTES).read_to_end(&mut head).is_err() || head.is_empty() || is_own(&head) {
+        return Ok(());
+    }
+    // its first line, if it is text, so the user sees which file it is
+    let text = String::from_utf8_lossy(&head);
+    let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
+    let begins = if first.chars().all(|c| !c.is_control() || c == '\t') && !first.contains('\u{fffd}') {
+        format!(" (it begins `{}`)", first.trim_end().chars().take(60).collect::<String>())
+    } else {
+        String::new()
+    };
+    Err(usage(format!(
+        "{option} {}: the file exists and is not {format}{begins}: {consequence}; pick another {option}, or remove \
+         the file if it is not needed",
+        path.display()
+    )))
+}
+
 /// Creates an output file the user named; one that cannot be created is a usage error, as
 /// [`create_output_dir`].
 pub fn create_output_file(path: &std::path::Path) -> anyhow::Result<std::fs::File> {
@@ -331,6 +373,31 @@ pub fn read_input(path: &std::path::Path, what: &str) -> anyhow::Result<String> 
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    /// Another format's file is refused, named by its first line when that is text; the
+    /// command's own, an empty file, a missing path and a folder pass.
+    #[test]
+    fn only_a_file_of_the_commands_own_format_is_replaceable() {
+        let dir = tempfile::tempdir().unwrap();
+        let own = |head: &[u8]| head.starts_with(b"OWN");
+        let check =
+            |path: &std::path::Path| check_replaceable("--out", path, "an own file", own, "writing would replace it");
+        let notes = dir.path().join("notes.txt");
+        std::fs::write(&notes, "\n\n# my notes\nmore\n").unwrap();
+        let e = check(&notes).unwrap_err();
+        let text = e.to_string();
+        assert!(e.downcast_ref::<UsageError>().is_some(), "a usage error");
+        assert!(text.contains("is not an own file (it begins `# my notes`): writing would replace it"), "{text}");
+        std::fs::write(&notes, b"\x00\xff\xfe binary").unwrap();
+        let text = check(&notes).unwrap_err().to_string();
+        assert!(text.contains("is not an own file: writing") && !text.contains("begins"), "{text}");
+        for (name, bytes) in [("own.bin", &b"OWN and more"[..]), ("empty.bin", &b""[..])] {
+            let p = dir.path().join(name);
+            std::fs::write(&p, bytes).unwrap();
+            assert!(check(&p).is_ok(), "{name}");
+        }
+        assert!(check(&dir.path().join("missing")).is_ok() && check(dir.path()).is_ok());
+    }
 
     #[test]
     fn a_settings_error_names_the_file_and_the_options_that_overrode_it() {

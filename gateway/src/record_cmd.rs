@@ -103,19 +103,13 @@ fn create_part(out: &Path) -> anyhow::Result<(PathBuf, File)> {
     }
     // the finished file is renamed over `--out`: an earlier recording is replaced, anything else
     // (a README, the Zenoh configuration the session was opened with) is the user's to move
-    if let Ok(mut existing) = File::open(out) {
-        use std::io::Read;
-        let mut head = Vec::new();
-        if existing.by_ref().take(8).read_to_end(&mut head).is_ok()
-            && !head.is_empty()
-            && !ehps_recorder::begins_as_mcap(&head)
-        {
-            return Err(usage(format!(
-                "--out {shown}: the file exists and is not an MCAP recording: finishing would replace it; \
-                 pick another --out, or remove the file if it is not needed"
-            )));
-        }
-    }
+    ehps_cli::check_replaceable(
+        "--out",
+        out,
+        "an MCAP recording",
+        ehps_recorder::begins_as_mcap,
+        "finishing would replace it",
+    )?;
     if out.extension().and_then(|e| e.to_str()) != Some("mcap") {
         tracing::warn!("--out {shown} does not end in .mcap: Foxglove Studio and Lichtblick look for that extension");
     }

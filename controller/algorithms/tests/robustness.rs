@@ -1,7 +1,8 @@
 //! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
 //! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
 //! once settled (and, on the steps, in overshoot and settling time), and its settled error within
-//! 1 mm.
+//! 1 mm. It also holds which runs go below 0 Pa absolute, where the model (no cavitation) is not
+//! physical, as the README's table under "Holding off the nominal case" lists them.
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
@@ -29,10 +30,21 @@ fn every_named_case_holds_its_bound() {
     let plan = SweepPlan::new(&spec, &options, &mut load).unwrap();
     assert!(plan.cases.len() >= 16, "the issue's cases: {}", plan.cases.len());
     let mut failures = Vec::new();
+    let mut below_vacuum = Vec::new();
     for case in &plan.cases {
         let m = |a| -> Metrics { run(a, &case.setup, |_| {}, |_| {}).unwrap() };
         let (pid, proposed) = (m(AlgorithmId::Pid), m(AlgorithmId::Proposed));
         let name = case.name.as_str();
+        for (algorithm, metrics) in [("pid", &pid), ("proposed", &proposed)] {
+            assert!(metrics.pressure_known(), "{name}: {algorithm}'s lowest pressure not recorded");
+            if let Some(b) = metrics.below_vacuum() {
+                // the start-up transient of a load from t = 0, over within 150 ms
+                if b.until_t_s >= 0.15 {
+                    failures.push(format!("{name}: {algorithm} below 0 Pa until {:.3} s", b.until_t_s));
+                }
+                below_vacuum.push(format!("{name} {algorithm}"));
+            }
+        }
         let mut check = |ok: bool, what: String| {
             if !ok {
                 failures.push(format!("{name}: {what}"));
@@ -67,4 +79,5 @@ fn every_named_case_holds_its_bound() {
         );
     }
     assert!(failures.is_empty(), "{failures:#?}");
+    assert_eq!(below_vacuum, ["load+2kN proposed", "load-2kN pid", "load-2kN proposed"], "the README's table");
 }
