@@ -155,7 +155,7 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
                     s.source, r.index, identity.total_runs
                 )));
             }
-            let unit = r.index / identity.algorithms.len() as u64;
+            let (unit, algorithm) = identity.unit_and_algorithm(r.index);
             if !s.manifest.shard.has_unit(unit) {
                 return Err(sweep_error(format!(
                     "{} has run {}, which is not shard {}'s (a runs.json moved between shards?)",
@@ -163,8 +163,7 @@ pub fn merge(shards: &[ShardRows]) -> Result<(SweepIdentity, Vec<RunRow>), Contr
                 )));
             }
             // the worst runs and their files are keyed by the row's algorithm
-            let algorithm = &identity.algorithms[(r.index % identity.algorithms.len() as u64) as usize];
-            if r.algorithm != *algorithm {
+            if r.algorithm != algorithm {
                 return Err(sweep_error(format!(
                     "{} has run {} as `{}`, which is `{algorithm}`'s in this sweep (an edited runs.json?)",
                     s.source, r.index, r.algorithm
@@ -207,7 +206,7 @@ mod tests {
                 case: "c".into(),
                 kind: CaseKind::Tracking,
                 draw: None,
-                algorithm: identity.algorithms[(index % identity.algorithms.len() as u64) as usize].clone(),
+                algorithm: identity.unit_and_algorithm(index).1.to_string(),
                 seed: 1,
                 params: BTreeMap::new(),
                 metrics: None,

@@ -71,6 +71,21 @@ pub struct SweepIdentity {
     pub total_runs: u64,
 }
 
+impl SweepIdentity {
+    /// Run `index`'s unit (case or draw) and algorithm, as [`SweepPlan::run`] numbers them: the
+    /// algorithms of a unit are consecutive runs.
+    pub fn unit_and_algorithm(&self, index: u64) -> (u64, &str) {
+        let (unit, j) = split_index(index, self.algorithms.len());
+        (unit, &self.algorithms[j])
+    }
+}
+
+/// Run `index` as (unit, algorithm's position) for `algorithms` algorithms (at least one).
+fn split_index(index: u64, algorithms: usize) -> (u64, usize) {
+    let a = algorithms.max(1) as u64;
+    (index / a, (index % a) as usize)
+}
+
 /// Most Monte Carlo draws in one sweep: 4·10⁶ runs of the four algorithms, about 55 core-hours
 /// of 20 s runs at 1 kHz, checked in about 5 s before the first one, and a `runs.json` of some
 /// gigabytes.
@@ -272,8 +287,8 @@ impl SweepPlan {
         if index >= self.total_runs() {
             return Err(sweep_error(format!("run {index} is beyond the sweep's {} runs", self.total_runs())));
         }
-        let a = self.algorithms.len() as u64;
-        let (unit, algorithm) = (index / a, self.algorithms[(index % a) as usize]);
+        let (unit, j) = split_index(index, self.algorithms.len());
+        let algorithm = self.algorithms[j];
         if let Some(case) = self.cases.get(unit as usize) {
             return Ok(RunSpec {
                 index,
