@@ -223,9 +223,10 @@ fn demo(common: &CommonArgs, args: &DemoArgs) -> anyhow::Result<()> {
         s.published,
         s.queue_drops
     );
+    // joined, not formatted with a `/`: `--out /` printed `//{…}`
     println!(
-        "(errors as the controller measured them, over the bus); wrote {}/{{metrics.json,tracking.{{png,svg}},error.{{png,svg}}}}",
-        args.out.display()
+        "(errors as the controller measured them, over the bus); wrote {}",
+        args.out.join("{metrics.json,tracking.{png,svg},error.{png,svg}}").display()
     );
     Ok(())
 }

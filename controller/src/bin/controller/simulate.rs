@@ -257,11 +257,11 @@ pub fn run(common: &CommonArgs, args: &SimulateArgs) -> anyhow::Result<()> {
     }
     print!("{}", table(&results, &algorithms, steady));
     println!(
-        "scenario: {} s at {} Hz, seed {}; wrote {}/{{metrics.json,<algorithm>.csv,tracking.{{png,svg}},error.{{png,svg}}}}",
+        "scenario: {} s at {} Hz, seed {}; wrote {}",
         setup.scenario.duration_s,
         setup.scenario.rate_hz,
         setup.scenario.seed,
-        args.out.display()
+        args.out.join("{metrics.json,<algorithm>.csv,tracking.{png,svg},error.{png,svg}}").display()
     );
     Ok(())
 }

@@ -251,9 +251,9 @@ pub fn run(common: &CommonArgs, args: &SweepArgs) -> anyhow::Result<()> {
     let (summary, written) = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
     print!("{}", summary.to_markdown());
     println!(
-        "\n{total} runs in {wall_time_s:.1} s on {threads} thread(s) ({:.2} runs/s); wrote {}/{written}",
+        "\n{total} runs in {wall_time_s:.1} s on {threads} thread(s) ({:.2} runs/s); wrote {}",
         summary.timing.runs_per_s,
-        args.out.display()
+        args.out.join(&written).display()
     );
     check_failures(&summary)
 }
@@ -297,6 +297,11 @@ pub fn merge_shards(args: &MergeArgs) -> anyhow::Result<()> {
     let (summary, written) = write_outputs(&args.out, &manifest, &rows, &trajectories)?;
     print!("{}", summary.to_markdown());
     let plural = if shards.len() == 1 { "" } else { "s" };
-    println!("\nmerged {} shard{plural}, {} runs; wrote {}/{written}", shards.len(), rows.len(), args.out.display());
+    println!(
+        "\nmerged {} shard{plural}, {} runs; wrote {}",
+        shards.len(),
+        rows.len(),
+        args.out.join(&written).display()
+    );
     check_failures(&summary)
 }
