@@ -11,6 +11,7 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use ehps_cli::output_size::{CountingWriter, SizeWatch};
 use ehps_cli::{load_or_default, read_input, usage, CommonArgs};
+use ehps_plant_model::node::PlantPeriod;
 use ehps_plant_model::open_loop::{parse_input_csv, run_open_loop};
 use ehps_plant_model::{Model, Plant, PlantParams, DEFAULT_STEP_S};
 
@@ -82,7 +83,7 @@ fn run(args: &RunArgs) -> anyhow::Result<()> {
     let mut node =
         PlantNode::new(plant, config.clone()).map_err(|e| usage(format!("{e} ({})", node_settings_source(args))))?;
     tracing::info!(rate_hz = config.rate_hz, lockstep = config.lockstep, "plant emulator");
-    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
+    let report = args.bus.run_until_signal(&mut node, log_event_warning_below_vacuum())?;
     let s = node.stats();
     tracing::info!(
         periods = s.periods,
@@ -119,7 +120,7 @@ fn run_canopen_rig(
         e => usage(e),
     })?;
     tracing::info!(rate_hz = config.rate_hz, node_id = drive.node_id, sensors = map.origin(), "CANopen rig emulator");
-    let report = args.bus.run_until_signal(&mut node, ehps_cli::bus::log_event)?;
+    let report = args.bus.run_until_signal(&mut node, log_event_warning_below_vacuum())?;
     let s = node.stats();
     tracing::info!(
         periods = s.periods,
@@ -134,6 +135,44 @@ fn run_canopen_rig(
     );
     warn_below_vacuum(node.plant(), s.diverged);
     Ok(())
+}
+
+/// The bus runner's event log, and a warning the first time a period ends with a chamber
+/// pressure below 0 Pa absolute ([`VacuumWatch`]).
+fn log_event_warning_below_vacuum() -> impl FnMut(ehps_protocol::NodeEvent<PlantPeriod>) {
+    let mut watch = VacuumWatch::default();
+    move |event| {
+        if let ehps_protocol::NodeEvent::Step(period) = &event {
+            if let Some(warning) = watch.on_period(period) {
+                tracing::warn!("{warning}");
+            }
+        }
+        ehps_cli::bus::log_event(event);
+    }
+}
+
+/// Watches a real-time run's periods for the first to end below 0 Pa absolute. Why: such a run
+/// may go on for hours, and the summary at the stop (with the first and last time, to the step)
+/// comes only then.
+#[derive(Debug, Default)]
+struct VacuumWatch {
+    warned: bool,
+}
+
+impl VacuumWatch {
+    /// The warning for the first period that ends below 0 Pa (finite values only), once.
+    fn on_period(&mut self, period: &PlantPeriod) -> Option<String> {
+        let low = period.state.p1_pa.min(period.state.p2_pa);
+        if self.warned || !(low < 0.0 && low.is_finite()) {
+            return None;
+        }
+        self.warned = true;
+        Some(format!(
+            "a chamber pressure is below 0 Pa absolute at t = {:.3} s ({low:.4e} Pa): the model has no cavitation, \
+             so the run is not physical from there (the summary at the stop says until when)",
+            period.t_s
+        ))
+    }
 }
 
 /// A warning if the run's chamber pressure went below 0 Pa absolute (the model has no
@@ -244,5 +283,25 @@ mod tests {
     fn cli_definition_is_consistent() {
         use clap::CommandFactory;
         super::Cli::command().debug_assert();
+    }
+
+    /// The first period below 0 Pa is warned of, once, with its time; one above it, or a state
+    /// that is not finite (a divergence, reported as such), is not.
+    #[test]
+    fn the_first_period_below_vacuum_is_warned_of_once() {
+        use ehps_plant_model::node::PlantPeriod;
+        use ehps_plant_model::PlantState;
+        let period = |t_s: f64, p1_pa: f64| PlantPeriod {
+            t_s,
+            state: PlantState { x_m: 0.25, v_m_s: 0.0, p1_pa, p2_pa: 1e5 },
+            speed_rad_s: 0.0,
+        };
+        let mut watch = super::VacuumWatch::default();
+        assert_eq!(watch.on_period(&period(0.001, 5e4)), None);
+        assert_eq!(watch.on_period(&period(0.002, f64::NEG_INFINITY)), None);
+        assert_eq!(watch.on_period(&period(0.003, f64::NAN)), None);
+        let warning = watch.on_period(&period(0.004, -2e4)).unwrap();
+        assert!(warning.contains("below 0 Pa absolute at t = 0.004 s (-2.0000e4 Pa)"), "{warning}");
+        assert_eq!(watch.on_period(&period(0.005, -3e4)), None, "once");
     }
 }
