@@ -167,3 +167,18 @@ fn begins_as_candump(head: &[u8]) -> bool {
         None => true,
     }
 }
+
+#[cfg(test)]
+mod tests {
+    /// What `--record` may overwrite: a candump log (after blank lines, with CRLF too) or blank
+    /// lines only; not settings, nor an MCAP recording.
+    #[test]
+    fn a_candump_log_is_told_from_other_files() {
+        use super::begins_as_candump;
+        assert!(begins_as_candump(b"\n\n(1700000000.123456) vcan0 101#0011\n"));
+        assert!(begins_as_candump(b"(1700000000.123456) vcan0 101#0011\r\n(1700000000.2) vcan0 102#\r\n"));
+        assert!(begins_as_candump(b"\n  \n"));
+        assert!(!begins_as_candump(b"rate_hz = 1000.0\n"));
+        assert!(!begins_as_candump(b"\x89MCAP0\r\n\x01\x02"));
+    }
+}

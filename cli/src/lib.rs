@@ -303,8 +303,11 @@ pub const REPLACEABLE_HEAD_BYTES: u64 = 64 * 1024;
 /// of the command's own `format` ("a candump log", "an MCAP recording"), which writing it would
 /// destroy: `is_own` is asked about its first bytes (at most [`REPLACEABLE_HEAD_BYTES`]). A file
 /// of that format (an earlier run's output) or an empty one passes and is replaced, as is the
-/// command's purpose; so does a path that is missing, a folder or unreadable, which creating the
-/// output names. `consequence` says what would replace it ("recording would overwrite it").
+/// command's purpose; so does a path that is missing or a folder, which creating the output
+/// names, and one that is not a regular file (a pipe, `/dev/stdout`, a terminal: writing to it
+/// destroys nothing, and opening a pipe to read it would wait for ever). A regular file that
+/// cannot be read to tell is refused, naming why. `consequence` says what would replace it
+/// ("recording would overwrite it").
 /// Why: `--record config/plant-node.toml` had emptied the settings the run had just read, and
 /// `gateway record --out README.md` renamed its recording over the README.
 pub fn check_replaceable(
@@ -315,22 +318,29 @@ pub fn check_replaceable(
     consequence: &str,
 ) -> anyhow::Result<()> {
     use std::io::Read;
-    let Ok(file) = std::fs::File::open(path) else { return Ok(()) };
-    if path.is_dir() {
+    if !std::fs::metadata(path).is_ok_and(|m| m.is_file()) {
         return Ok(());
     }
     let mut head = Vec::new();
-    if file.take(REPLACEABLE_HEAD_BYTES).read_to_end(&mut head).is_err() || head.is_empty() || is_own(&head) {
+    if let Err(e) = std::fs::File::open(path).and_then(|f| f.take(REPLACEABLE_HEAD_BYTES).read_to_end(&mut head)) {
+        return Err(usage(format!(
+            "{option} {}: the file exists and cannot be read to tell whether it is {format} ({e}): {consequence}; \
+             pick another {option}, or remove the file if it is not needed",
+            path.display()
+        )));
+    }
+    if head.is_empty() || is_own(&head) {
         return Ok(());
     }
     // its first line, if it is text, so the user sees which file it is
     let text = String::from_utf8_lossy(&head);
     let first = text.lines().find(|l| !l.trim().is_empty()).unwrap_or("");
-    let begins = if first.chars().all(|c| !c.is_control() || c == '\t') && !first.contains('\u{fffd}') {
-        format!(" (it begins `{}`)", first.trim_end().chars().take(60).collect::<String>())
-    } else {
-        String::new()
-    };
+    let begins =
+        if !first.is_empty() && first.chars().all(|c| !c.is_control() || c == '\t') && !first.contains('\u{fffd}') {
+            format!(" (it begins `{}`)", first.trim_end().chars().take(60).collect::<String>())
+        } else {
+            String::new()
+        };
     Err(usage(format!(
         "{option} {}: the file exists and is not {format}{begins}: {consequence}; pick another {option}, or remove \
          the file if it is not needed",
@@ -397,6 +407,22 @@ mod tests {
             assert!(check(&p).is_ok(), "{name}");
         }
         assert!(check(&dir.path().join("missing")).is_ok() && check(dir.path()).is_ok());
+        // a regular file of blank lines is not empty: refused, without an empty `begins`
+        std::fs::write(&notes, "\n  \n").unwrap();
+        let text = check(&notes).unwrap_err().to_string();
+        assert!(text.contains("is not an own file: writing") && !text.contains("begins"), "{text}");
+        // not a regular file: nothing to destroy, and nothing read (a pipe would block the read)
+        assert!(check(std::path::Path::new("/dev/null")).is_ok());
+        // a regular file that cannot be read is refused, not replaced
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            std::fs::write(&notes, "secret").unwrap();
+            std::fs::set_permissions(&notes, std::fs::Permissions::from_mode(0o200)).unwrap();
+            // root reads it anyway (CI runs as root): then it is refused as another format
+            let text = check(&notes).unwrap_err().to_string();
+            assert!(text.contains("cannot be read") || text.contains("is not an own file"), "{text}");
+        }
     }
 
     #[test]

@@ -299,7 +299,11 @@ mod tests {
         let mut watch = super::VacuumWatch::default();
         assert_eq!(watch.on_period(&period(0.001, 5e4)), None);
         assert_eq!(watch.on_period(&period(0.002, f64::NEG_INFINITY)), None);
-        assert_eq!(watch.on_period(&period(0.003, f64::NAN)), None);
+        let nan = PlantPeriod {
+            state: PlantState { p1_pa: f64::NAN, p2_pa: f64::NAN, ..period(0.0, 0.0).state },
+            ..period(0.003, 0.0)
+        };
+        assert_eq!(watch.on_period(&nan), None, "a diverged state is not a pressure");
         let warning = watch.on_period(&period(0.004, -2e4)).expect("warned");
         assert!(warning.contains("below 0 Pa absolute at t = 0.004 s (-2.0000e4 Pa)"), "{warning}");
         assert_eq!(watch.on_period(&period(0.005, -3e4)), None, "once");

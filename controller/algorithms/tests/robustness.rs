@@ -1,8 +1,9 @@
 //! Each named case of `scenarios/robustness.toml` holds its bound (issue 12), so that a later
 //! change cannot quietly lose one: the proposed controller at or under PID in max|e| and in max|e|
 //! once settled (and, on the steps, in overshoot and settling time), and its settled error within
-//! 1 mm. It also holds which runs go below 0 Pa absolute, where the model (no cavitation) is not
-//! physical, as the README's table under "Holding off the nominal case" lists them.
+//! 1 mm. It also holds which of PID's and the proposed controller's runs go below 0 Pa absolute,
+//! where the model (no cavitation) is not physical, as the README's table under "Holding off the
+//! nominal case" lists them (its other rows, of the other algorithms, are the sweep's).
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};

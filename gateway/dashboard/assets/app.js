@@ -310,7 +310,8 @@ function connect() {
   source.onerror = () => {
     ehps.connected = false;
     if (source.readyState === EventSource.CLOSED) {
-      // refused (every event stream slot taken, or the server gone): the browser does not retry
+      // refused (a status other than 200, such as 503 when every event stream slot is taken):
+      // the browser does not retry that by itself, as it does a dropped connection
       $('connection').textContent = 'refused; retrying in 5 s…';
       setTimeout(connect, 5000);
     } else {

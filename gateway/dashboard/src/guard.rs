@@ -189,3 +189,30 @@ impl AsyncWrite for GuardedStream {
         Pin::new(&mut self.get_mut().inner).poll_shutdown(cx)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each bound is taken into its range: a count of 0, a count the semaphore cannot hold, a
+    /// zero timeout and one that overflows the clock.
+    #[test]
+    fn limits_are_clamped_into_their_ranges() {
+        let clamped = |max_connections, max_event_streams, write_idle_timeout| {
+            ConnectionLimits { max_connections, max_event_streams, write_idle_timeout }.clamped()
+        };
+        let low = clamped(0, 0, Duration::ZERO);
+        assert_eq!(
+            (low.max_connections, low.max_event_streams, low.write_idle_timeout),
+            (1, 1, Duration::from_millis(30))
+        );
+        let high = clamped(usize::MAX, usize::MAX, Duration::MAX);
+        assert_eq!(high.max_connections, Semaphore::MAX_PERMITS);
+        assert_eq!(
+            (high.max_event_streams, high.write_idle_timeout),
+            (Semaphore::MAX_PERMITS, Duration::from_secs(86_400))
+        );
+        assert_eq!(clamped(8, 56, Duration::from_secs(30)).max_event_streams, 8, "no more streams than connections");
+        assert_eq!(ConnectionLimits::default().clamped(), ConnectionLimits::default());
+    }
+}

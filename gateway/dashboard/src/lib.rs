@@ -254,7 +254,9 @@ impl Dashboard {
 async fn events(State(app): State<AppState>) -> axum::response::Response {
     let Ok(slot) = app.event_slots.clone().try_acquire_owned() else {
         let busy = "busy: every event stream slot is taken; ask again shortly";
-        return (axum::http::StatusCode::SERVICE_UNAVAILABLE, busy).into_response();
+        // closed, so that a refused page's retries do not each keep a connection slot
+        let headers = [(header::CONNECTION, "close"), (header::RETRY_AFTER, "5")];
+        return (axum::http::StatusCode::SERVICE_UNAVAILABLE, headers, busy).into_response();
     };
     event_stream(app, slot).into_response()
 }

@@ -337,6 +337,11 @@ pub fn split_key(key_expr: &str) -> Option<(&str, &str)> {
 /// count). A lab's rigs are tens.
 pub const MAX_RIGS: usize = 256;
 
+/// At the bound, a rig whose gateway token is gone and that has sent nothing for this long gives
+/// its place to a new one (the longest silent first), so that names seen once do not keep a lab's
+/// real rig out for the life of the process, s.
+pub const STALE_RIG_S: f64 = 60.0;
+
 /// Every rig's state; see the module's documentation.
 #[derive(Debug)]
 pub struct Hub {
@@ -374,25 +379,42 @@ impl Hub {
         self.period_s
     }
 
-    /// The rig of that name, added (and the rig list sent) when new; `None` for a new rig
-    /// beyond the bound.
-    fn rig_entry(&mut self, rig: &str, out: &mut Vec<Message>) -> Option<&mut Rig> {
+    /// The rig of that name, added (and the rig list sent) when new; at the bound, in place of
+    /// a stale rig (see [`STALE_RIG_S`]; only with the time, `now_s`, which a token does not
+    /// bring), else `None`.
+    fn rig_entry(&mut self, rig: &str, now_s: Option<f64>, out: &mut Vec<Message>) -> Option<&mut Rig> {
         if !self.rigs.contains_key(rig) {
-            if self.rigs.len() >= self.max_rigs {
-                if self.refused_rigs == 0 {
+            if self.rigs.len() >= self.max_rigs && !self.drop_stalest(now_s) {
+                self.refused_rigs += 1;
+                let n = self.refused_rigs;
+                if n == 10u64.pow(n.ilog10()) {
                     // quoted: the name is whatever a publisher put in its key
                     tracing::warn!(
-                        "dashboard: rig {rig:?} and any further new rig ignored: it keeps {} rigs",
+                        "dashboard: rig {rig:?} ignored: it keeps {} rigs, none of them stale ({n} samples or tokens \
+                         of new rigs ignored so far)",
                         self.max_rigs
                     );
                 }
-                self.refused_rigs += 1;
                 return None;
             }
             self.rigs.insert(rig.to_string(), Rig::default());
             out.push(Message::Rigs { rigs: self.rigs() });
         }
         self.rigs.get_mut(rig)
+    }
+
+    /// Drops the rig silent longest among those without a token and silent for [`STALE_RIG_S`]
+    /// at `now_s`; whether there was one.
+    fn drop_stalest(&mut self, now_s: Option<f64>) -> bool {
+        let Some(now_s) = now_s else { return false };
+        let last = |r: &Rig| r.last_sample_s.unwrap_or(f64::NEG_INFINITY);
+        let stalest = self
+            .rigs
+            .iter()
+            .filter(|(_, r)| !r.alive && now_s - last(r) >= STALE_RIG_S)
+            .min_by(|a, b| last(a.1).total_cmp(&last(b.1)))
+            .map(|(name, _)| name.clone());
+        stalest.is_some_and(|name| self.rigs.remove(&name).is_some())
     }
 
     /// A sample received under `key_expr` (`ehps/<rig>/<suffix>`) with its payload bytes and its
@@ -404,7 +426,7 @@ impl Hub {
         let Some((rig_name, suffix)) = split_key(key_expr) else { return out };
         let Some(key) = Key::from_suffix(suffix) else { return out };
         let period_s = self.period_s;
-        let Some(rig) = self.rig_entry(rig_name, &mut out) else { return out };
+        let Some(rig) = self.rig_entry(rig_name, Some(now_s), &mut out) else { return out };
         rig.loss[key.index()].on_sample(seq);
         rig.last_sample_s = Some(now_s);
         if key != Key::Raw {
@@ -428,7 +450,7 @@ impl Hub {
     pub fn on_liveliness(&mut self, key_expr: &str, alive: bool) -> Vec<Message> {
         let mut out = Vec::new();
         let Some((rig_name, "alive/gateway")) = split_key(key_expr) else { return out };
-        let Some(rig) = self.rig_entry(rig_name, &mut out) else { return out };
+        let Some(rig) = self.rig_entry(rig_name, None, &mut out) else { return out };
         if rig.alive != alive {
             rig.alive = alive;
             out.clear();
@@ -487,7 +509,7 @@ mod tests {
     }
 
     /// Beyond the bound a new rig's samples and tokens are ignored and counted; the rigs kept
-    /// go on as before.
+    /// go on as before; a rig silent for [`STALE_RIG_S`] without a token gives its place.
     #[test]
     fn rigs_beyond_the_bound_are_ignored_and_counted() {
         let mut hub = Hub::new(0.0).with_max_rigs(2);
@@ -501,6 +523,16 @@ mod tests {
         let out = hub.on_sample("ehps/a/sensors", sensors(0.2, 0.3).as_bytes(), Some(1), 2.0);
         assert!(updates(&out).len() == 1 && hub.on_liveliness("ehps/b/alive/gateway", true).len() == 1, "{out:?}");
         assert_eq!(Hub::default().max_rigs, MAX_RIGS);
+        // a (last sample at 2 s) goes stale at 62 s; b has its token, so it stays
+        let late =
+            |hub: &mut Hub, now_s: f64| hub.on_sample("ehps/c/sensors", sensors(0.3, 0.2).as_bytes(), Some(1), now_s);
+        assert!(late(&mut hub, 2.0 + STALE_RIG_S - 1.0).is_empty(), "a is not stale yet");
+        let out = late(&mut hub, 2.0 + STALE_RIG_S);
+        assert!(
+            matches!(&out[0], Message::Rigs { rigs } if rigs.iter().map(|r| r.rig.as_str()).eq(["b", "c"])),
+            "{out:?}"
+        );
+        assert_eq!(hub.refused_rigs(), 3);
     }
 
     #[test]

@@ -266,17 +266,18 @@ async fn event_streams_beyond_their_limit_are_answered_busy() {
         let open_stream = || {
             let mut s = std::net::TcpStream::connect(addr).unwrap();
             write!(s, "GET /events HTTP/1.1\r\nHost: {addr}\r\n\r\n").unwrap();
-            let (_, text) = read_until_closed(&mut s, Duration::from_millis(500));
-            (s, text)
+            let (closed, text) = read_until_closed(&mut s, Duration::from_millis(500));
+            (s, closed, text)
         };
-        let (first, text) = open_stream();
+        let (first, _, text) = open_stream();
         assert!(text.starts_with("HTTP/1.1 200"), "{text:?}");
-        let (_, text) = open_stream();
-        assert!(text.starts_with("HTTP/1.1 503") && text.contains("busy"), "{text:?}");
+        // refused and closed: a page's retries must not each keep a connection slot
+        let (_, closed, text) = open_stream();
+        assert!(closed && text.starts_with("HTTP/1.1 503") && text.contains("busy"), "{text:?}");
         assert!(get(addr, "/api/state", 1 << 20).starts_with("HTTP/1.1 200"));
         drop(first);
         std::thread::sleep(Duration::from_millis(300));
-        let (_, text) = open_stream();
+        let (_, _, text) = open_stream();
         assert!(text.starts_with("HTTP/1.1 200"), "the slot did not come back: {text:?}");
     })
     .await;
