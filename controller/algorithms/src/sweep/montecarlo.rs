@@ -43,7 +43,8 @@ use crate::study::StudySetup;
 pub struct MonteCarloSpec {
     /// The base scenario, relative to the spec file.
     pub base: PathBuf,
-    /// Draws when the command line gives no number.
+    /// Draws when the command line gives no number; 0 for none (the named cases alone, unless
+    /// `--monte-carlo N` asks for draws).
     #[serde(default = "default_runs")]
     pub runs: u64,
     /// Scenario overrides laid over the base, as a case's.
@@ -191,9 +192,6 @@ impl MonteCarlo {
         for (key, d) in dists {
             d.validate(&key)?;
         }
-        if spec.runs == 0 {
-            return Err("monte_carlo.runs must be at least 1".into());
-        }
         check_setup(&base).map_err(|e| format!("monte_carlo: base: {e}"))?;
         Ok(Self { spec: spec.clone(), seed, base, plant_defaults })
     }
@@ -331,7 +329,6 @@ mod tests {
             ("load = { step_n = { dist = \"uniform\", lo = 0.0, hi = 1.0 } }", "step_t_s"),
             ("load = { step_probability = 2.0 }", "step_probability"),
             ("plant.F_ext = { dist = \"uniform\", lo = 0.0, hi = 1.0 }\nload = {}", "F_ext"),
-            ("runs = 0", "runs"),
             ("sensors = { noise = { dist = \"uniform\", lo = 0.0, hi = 1.0 } }", "noise"),
         ] {
             let e = mc(section).unwrap_err();

@@ -336,6 +336,23 @@ pub(crate) mod tests {
         SweepPlan::new(&spec(), options, &mut load)
     }
 
+    /// `runs = 0` is no draws by default: the named cases alone with neither option, draws when
+    /// `--monte-carlo N` asks; with no case either, nothing to run. (It was refused, even with
+    /// `--cases`, where the section's default does not enter.)
+    #[test]
+    fn a_default_of_no_draws_runs_the_cases_alone() {
+        let spec = spec().replace("runs = 5", "runs = 0");
+        let mut load =
+            |p: &Path| if p == Path::new("b.toml") { Ok(BASE.to_string()) } else { Err(format!("no {}", p.display())) };
+        let p = SweepPlan::new(&spec, &SweepOptions::default(), &mut load).unwrap();
+        assert_eq!((p.cases.len(), p.monte_carlo_runs), (2, 0));
+        let asked = SweepOptions { monte_carlo: Some(3), ..SweepOptions::default() };
+        assert_eq!(SweepPlan::new(&spec, &asked, &mut load).unwrap().monte_carlo_runs, 3);
+        let no_cases = format!("seed = 3\n{}", &spec[spec.find("[monte_carlo]").unwrap()..]);
+        let e = SweepPlan::new(&no_cases, &SweepOptions::default(), &mut load).unwrap_err().to_string();
+        assert!(e.contains("nothing to run"), "{e}");
+    }
+
     #[test]
     fn shards_cover_every_run_exactly_once() {
         let p = plan(&SweepOptions::default()).unwrap();
