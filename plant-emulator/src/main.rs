@@ -162,10 +162,7 @@ struct VacuumWatch {
 impl VacuumWatch {
     /// The warning for the first period that ends below 0 Pa (finite values only), once.
     fn on_period(&mut self, period: &PlantPeriod) -> Option<String> {
-        let low = period.state.p1_pa.min(period.state.p2_pa);
-        if self.warned || !(low < 0.0 && low.is_finite()) {
-            return None;
-        }
+        let low = period.state.lower_chamber_pressure_pa().filter(|p| *p < 0.0 && !self.warned)?;
         self.warned = true;
         Some(format!(
             "a chamber pressure is below 0 Pa absolute at t = {:.3} s ({low:.4e} Pa): the model has no cavitation, \

@@ -82,9 +82,8 @@ pub(crate) struct GuardedListener {
 }
 
 impl GuardedListener {
-    /// `limits` as [`ConnectionLimits::clamped`] gives them.
+    /// `limits` within their ranges (the dashboard keeps them clamped: [`ConnectionLimits::clamped`]).
     pub(crate) fn new(inner: TcpListener, limits: ConnectionLimits) -> Self {
-        let limits = limits.clamped();
         Self { inner, permits: Arc::new(Semaphore::new(limits.max_connections)), idle: limits.write_idle_timeout }
     }
 }
@@ -134,11 +133,15 @@ impl GuardedStream {
         }
     }
 
-    fn wrote(&mut self, n: usize) {
-        if n > 0 {
-            let idle = self.idle;
-            self.deadline.as_mut().reset(Instant::now() + idle);
+    /// A write's result, passed on; the deadline moves on if it wrote anything.
+    fn after_write(&mut self, result: Poll<io::Result<usize>>) -> Poll<io::Result<usize>> {
+        if let Poll::Ready(Ok(n)) = result {
+            if n > 0 {
+                let idle = self.idle;
+                self.deadline.as_mut().reset(Instant::now() + idle);
+            }
         }
+        result
     }
 }
 
@@ -157,10 +160,7 @@ impl AsyncWrite for GuardedStream {
         let this = self.get_mut();
         this.check_deadline(cx)?;
         let result = Pin::new(&mut this.inner).poll_write(cx, buf);
-        if let Poll::Ready(Ok(n)) = result {
-            this.wrote(n);
-        }
-        result
+        this.after_write(result)
     }
 
     fn poll_write_vectored(
@@ -171,10 +171,7 @@ impl AsyncWrite for GuardedStream {
         let this = self.get_mut();
         this.check_deadline(cx)?;
         let result = Pin::new(&mut this.inner).poll_write_vectored(cx, bufs);
-        if let Poll::Ready(Ok(n)) = result {
-            this.wrote(n);
-        }
-        result
+        this.after_write(result)
     }
 
     fn is_write_vectored(&self) -> bool {

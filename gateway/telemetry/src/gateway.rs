@@ -197,18 +197,18 @@ fn time_range(text: &str) -> Result<zenoh_util::time_range::TimeRange<SystemTime
     }
 }
 
-/// Answers each `get` on `ehps/<rig>/history/...` ([`crate::history`]): for each key whose
-/// numbered history keys `…/history/<key>/<seq>` the selector covers, every kept sample in its
-/// `_time` range (all without one) whose numbered key it covers, oldest first; for a key the
-/// selector names exactly (`…/history/<key>`), the latest sample in range on that key. The
-/// replies go out from a blocking thread: a reply waits while the asker's link is congested, and
-/// that must hold up neither the publishers nor the next query.
 /// History queries answered at once; one more is told the gateway is busy. Why: each query's
 /// replies go out on a blocking thread that waits on its asker, and an asker that does not read
 /// held its thread and a few MB of Zenoh's buffers: 200 unread queries took the gateway from
 /// 21 MB and 9 threads to 852 MB and 210, and kept the demo from ending until they went away.
 const MAX_HISTORY_SENDERS: usize = 4;
 
+/// Answers each `get` on `ehps/<rig>/history/...` ([`crate::history`]): for each key whose
+/// numbered history keys `…/history/<key>/<seq>` the selector covers, every kept sample in its
+/// `_time` range (all without one) whose numbered key it covers, oldest first; for a key the
+/// selector names exactly (`…/history/<key>`), the latest sample in range on that key. The
+/// replies go out from a blocking thread: a reply waits while the asker's link is congested, and
+/// that must hold up neither the publishers nor the next query.
 async fn answer_history(
     queryable: zenoh::query::Queryable<zenoh::handlers::FifoChannelHandler<zenoh::query::Query>>,
     history: Arc<Mutex<History<Arc<[u8]>>>>,

@@ -150,16 +150,15 @@ impl Plant {
         })
     }
 
-    // Off the integration's dependency chains, one predictable branch a step. A value that is not
-    // finite leaves the record as it was: a diverged state is reported as such, not as a
-    // pressure (`min` skips a NaN, but −∞ would be the lowest).
+    // Off the integration's dependency chains, predictable branches a step. A value that is not
+    // finite leaves the record as it was (`PlantState::lower_chamber_pressure_pa`).
     #[inline(always)]
     fn note_pressures(&mut self) {
-        let low = self.state.p1_pa.min(self.state.p2_pa);
-        if low < self.lowest_pressure_pa && low.is_finite() {
+        let Some(low) = self.state.lower_chamber_pressure_pa() else { return };
+        if low < self.lowest_pressure_pa {
             self.lowest_pressure_pa = low;
         }
-        if low < 0.0 && low.is_finite() {
+        if low < 0.0 {
             let (from, _) = self.below_vacuum_s.unwrap_or((self.t_s, self.t_s));
             self.below_vacuum_s = Some((from, self.t_s));
         }

@@ -35,6 +35,13 @@ impl PlantState {
         Self { x_m: y[0], v_m_s: y[1], p1_pa: y[2], p2_pa: y[3] }
     }
 
+    /// The lower of the two chamber pressures, Pa, or `None` when it is not finite (a diverged
+    /// state is reported as such, not as a pressure; `min` passes over one NaN). What the
+    /// below-vacuum record and the emulator's live warning both read.
+    pub fn lower_chamber_pressure_pa(&self) -> Option<f64> {
+        Some(self.p1_pa.min(self.p2_pa)).filter(|p| p.is_finite())
+    }
+
     /// The load force x3 = p1·A1 − p2·A2 (the paper's third state).
     pub fn load_force_n(&self, model: &Model) -> f64 {
         self.p1_pa * model.a1_m2 - self.p2_pa * model.a2_m2
